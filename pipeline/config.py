@@ -1,0 +1,90 @@
+"""The scene file: validation, path resolution, and the per-stage config it may override.
+
+``scene.yaml`` holds the fields of :class:`stages.scene.Scene` plus an optional ``stages``
+mapping of stage name to config fields, e.g. ``stages: {ingest: {gps_margin_s: 10}}``.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, TypeAdapter, create_model
+
+from pipeline.registry import STAGES
+from stages.config import load_yaml, validate_record
+from stages.errors import InputError
+from stages.scene import SCENE_ADAPTER, Scene
+
+SCENE_FILE = "scene.yaml"
+
+
+def _stage_configs_model() -> type[BaseModel]:
+    fields: dict[str, Any] = {s.name: (s.config, s.config()) for s in STAGES}
+    return create_model("StageConfigs", __config__=ConfigDict(extra="forbid"), **fields)
+
+
+StageConfigs = _stage_configs_model()
+
+
+def scene_path(clip_or_scene: Path) -> Path:
+    """A clip folder means its ``scene.yaml``; a file is the scene file itself."""
+    path = Path(clip_or_scene)
+    if path.is_dir():
+        path = path / SCENE_FILE
+    if not path.is_file():
+        raise InputError(path, "no such scene file")
+    return path
+
+
+def _resolve(scene_file: Path, field: str, value: Path | None) -> Path | None:
+    """An input path made absolute against the scene's folder; it must stay inside it and exist."""
+    if value is None:
+        return None
+    folder = Path(os.path.abspath(scene_file.parent))
+    resolved = Path(os.path.normpath(folder / value))
+    if not resolved.is_relative_to(folder):
+        raise InputError(scene_file, f"field '{field}': path '{value}' escapes the scene's folder")
+    if not resolved.is_file():
+        raise InputError(scene_file, f"field '{field}': no such file '{value}'")
+    return resolved
+
+
+def resolve_paths(scene_file: Path, scene: Scene) -> Scene:
+    vehicles = [
+        replace(v, trajectory=_resolve(scene_file, f"vehicles.{i}.trajectory", v.trajectory))
+        for i, v in enumerate(scene.vehicles)
+    ]
+    return replace(
+        scene,
+        video=_resolve(scene_file, "video", scene.video),
+        gps=_resolve(scene_file, "gps", scene.gps),
+        camera=_resolve(scene_file, "camera", scene.camera),
+        ego=replace(scene.ego, trajectory=_resolve(scene_file, "ego.trajectory", scene.ego.trajectory)),
+        vehicles=vehicles,
+    )
+
+
+def load_scene(clip_or_scene: Path) -> tuple[Path, Scene, BaseModel]:
+    """Read, validate and resolve a scene file: (its path, the scene, the stage configs)."""
+    path = scene_path(clip_or_scene)
+    data = load_yaml(path)
+    stage_data = data.pop("stages", None) or {}
+    data.setdefault("name", path.parent.name)
+    scene = resolve_paths(path, validate_record(path, SCENE_ADAPTER, data))
+    if not isinstance(stage_data, dict):
+        raise InputError(path, "field 'stages': expected a mapping of stage name to settings")
+    configs = validate_record(path, TypeAdapter(StageConfigs), stage_data)
+    return path, scene, configs
+
+
+def stage_config_from(name: str, fields: dict, source: Path, overrides: dict[str, str] | None = None):
+    """A stage's config from resolved fields plus ``--set`` overrides, validated."""
+    spec = next(s for s in STAGES if s.name == name)
+    merged = {**fields, **(overrides or {})}
+    return validate_record(source, TypeAdapter(spec.config), merged)
+
+
+def config_dict(config) -> dict:
+    return asdict(config)

@@ -1,0 +1,32 @@
+"""The stage registry: the stages in pipeline order, their configs, and what each one reads."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from stages import ingest
+from stages.artifacts import Run
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    name: str
+    run: Callable[[Run, Any], Any]
+    config: type
+    reads: tuple[str, ...]
+    """Earlier stages whose artifacts this stage reads."""
+    summary: str
+
+
+STAGES: tuple[StageSpec, ...] = (
+    StageSpec("ingest", ingest.run, ingest.IngestConfig, (), "frame table, GPS on video time in ENU, camera"),
+)
+BY_NAME = {s.name: s for s in STAGES}
+
+
+def stages_until(until: str | None) -> tuple[StageSpec, ...]:
+    """The stages in order up to and including ``until`` (all of them when None)."""
+    if until is None:
+        return STAGES
+    names = [s.name for s in STAGES]
+    return STAGES[: names.index(until) + 1]

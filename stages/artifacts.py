@@ -1,0 +1,217 @@
+"""The run folder: typed, atomic access to every stage's artifacts.
+
+Every stage reads and writes through a :class:`Run`; no stage assembles paths itself. A stage's
+outputs are written into a hidden staging folder and moved into place only when the stage
+succeeds, so a killed or failed run never leaves a half-written stage folder that looks complete.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from dataclasses import asdict, is_dataclass
+from pathlib import Path
+from typing import Any, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+from tqdm import tqdm
+
+Table = dict[str, np.ndarray]
+"""A table is a mapping of column name to a 1-D array (numeric, or str for text columns)."""
+
+FLOAT_FORMAT = "%.12g"  # 12 significant digits: 1e-10 deg in latitude, sub-micrometre in ENU
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+FILE_MODE = 0o666 & ~_umask()
+
+
+@contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it onto ``path`` only if the block succeeds."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    tmp_path.chmod(FILE_MODE)  # mkstemp makes files private; artifacts are ordinary files
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    finally:
+        tmp_path.unlink(missing_ok=True)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Dataclasses, paths and numpy values as plain JSON types."""
+    if is_dataclass(obj) and not isinstance(obj, type):
+        return to_jsonable(asdict(obj))
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return to_jsonable(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, Path):
+        return str(obj)
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if hasattr(obj, "isoformat"):
+        return obj.isoformat()
+    return obj
+
+
+def write_json(path: Path, obj: Any) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
+    return path
+
+
+def read_json(path: Path) -> Any:
+    return json.loads(path.read_text())
+
+
+def _format_cell(value: Any) -> str:
+    if isinstance(value, (float, np.floating)):
+        return "" if np.isnan(value) else FLOAT_FORMAT % value
+    return str(value)
+
+
+def write_table(path: Path, table: Mapping[str, Sequence | np.ndarray]) -> Path:
+    """Write columns of equal length as a CSV file with a header row."""
+    names = list(table)
+    columns = [np.asarray(table[n]) for n in names]
+    lengths = {len(c) for c in columns}
+    if len(lengths) > 1:
+        raise ValueError(f"{path.name}: columns of unequal length {sorted(lengths)}")
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(names)
+        for row in zip(*columns):
+            writer.writerow([_format_cell(v) for v in row])
+    return path
+
+
+def _column(values: list[str]) -> np.ndarray:
+    try:
+        return np.array([float(v) if v != "" else np.nan for v in values])
+    except ValueError:
+        return np.array(values, dtype=str)
+
+
+def read_table(path: Path) -> Table:
+    """Read a CSV with a header row; numeric columns become float arrays, others str arrays."""
+    with Path(path).open(newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        raise ValueError(f"{path}: empty table")
+    header = [h.strip() for h in rows[0]]
+    body = [r for r in rows[1:] if r]
+    if any(len(r) != len(header) for r in body):
+        raise ValueError(f"{path}: a row has a different number of columns than the header")
+    return {name: _column([r[i].strip() for r in body]) for i, name in enumerate(header)}
+
+
+class Run:
+    """A run folder: ``<root>/<stage>/<artifact>`` plus ``run.json`` and ``scene.json``."""
+
+    MANIFEST = "run.json"
+    SCENE = "scene.json"
+
+    def __init__(self, root: str | Path, quiet: bool = False):
+        self.root = Path(root)
+        self.quiet = quiet
+        self._staging: dict[str, Path] = {}
+
+    def __repr__(self) -> str:
+        return f"Run({str(self.root)!r})"
+
+    def progress(self, iterable: Iterable, total: int | None = None, desc: str = "") -> Iterable:
+        """A progress bar over ``iterable`` on stderr, silent when the run is quiet."""
+        return tqdm(iterable, total=total or None, desc=desc, disable=self.quiet, leave=False, dynamic_ncols=True)
+
+    # -- folders -------------------------------------------------------------------------------
+    def dir(self, stage: str) -> Path:
+        """The folder a stage's artifacts live in (its staging folder while it is being written)."""
+        return self._staging.get(stage, self.root / stage)
+
+    def path(self, stage: str, name: str) -> Path:
+        return self.dir(stage) / name
+
+    def has(self, stage: str, name: str) -> bool:
+        return self.path(stage, name).exists()
+
+    @contextmanager
+    def writing(self, stage: str) -> Iterator[Path]:
+        """Stage a stage's outputs; replace the stage folder only if the block succeeds."""
+        final = self.root / stage
+        staging = self.root / f".{stage}.partial"
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir(parents=True)
+        self._staging[stage] = staging
+        try:
+            yield staging
+        except BaseException:
+            shutil.rmtree(staging, ignore_errors=True)
+            raise
+        finally:
+            self._staging.pop(stage, None)
+        retired = self.root / f".{stage}.old"
+        shutil.rmtree(retired, ignore_errors=True)
+        if final.exists():
+            final.rename(retired)
+        staging.rename(final)
+        shutil.rmtree(retired, ignore_errors=True)
+
+    # -- typed access --------------------------------------------------------------------------
+    def write_table(self, stage: str, name: str, table: Mapping[str, Sequence | np.ndarray]) -> Path:
+        return write_table(self.path(stage, name), table)
+
+    def read_table(self, stage: str, name: str) -> Table:
+        return read_table(self.require(stage, name))
+
+    def write_json(self, stage: str, name: str, obj: Any) -> Path:
+        return write_json(self.path(stage, name), obj)
+
+    def read_json(self, stage: str, name: str) -> Any:
+        return read_json(self.require(stage, name))
+
+    def write_npz(self, stage: str, name: str, **arrays: np.ndarray) -> Path:
+        path = self.path(stage, name)
+        with atomic_path(path) as tmp:
+            with tmp.open("wb") as f:
+                np.savez_compressed(f, **arrays)
+        return path
+
+    def read_npz(self, stage: str, name: str) -> dict[str, np.ndarray]:
+        with np.load(self.require(stage, name)) as data:
+            return {k: data[k] for k in data.files}
+
+    def require(self, stage: str, name: str) -> Path:
+        """The path of an artifact another stage must have written, or a clear error."""
+        from stages.errors import InputError
+
+        path = self.path(stage, name)
+        if not path.exists():
+            raise InputError(path, f"missing; run the '{stage}' stage first")
+        return path
+
+    # -- the scene the run was started from ----------------------------------------------------
+    def scene(self):
+        """The validated scene (inputs and vehicles) this run was started from."""
+        from stages.errors import InputError
+        from stages.scene import load_scene_json
+
+        path = self.root / self.SCENE
+        if not path.exists():
+            raise InputError(path, "missing; start the run with 'reenact run CLIP_OR_SCENE'")
+        return load_scene_json(path)

@@ -1,0 +1,13 @@
+"""The one error type a user sees: a bad input, named by file and problem."""
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class InputError(Exception):
+    """A user-facing input fault: the CLI prints ``<path>: <problem>`` and exits non-zero."""
+
+    def __init__(self, path: str | Path | None, problem: str):
+        self.path = None if path is None else Path(path)
+        self.problem = problem
+        super().__init__(f"{self.path}: {problem}" if self.path else problem)

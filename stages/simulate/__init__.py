@@ -1,0 +1,1 @@
+"""The physics simulator (paper sections 3-5)."""

@@ -1,0 +1,102 @@
+"""Trajectory files a user hands in: plain CSV (t_s, x, y[, z, yaw, speed]) in ENU metres, or GPX.
+
+One reader serves the simulator's input, the scene's other vehicles and the ground truth.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from stages.artifacts import read_table
+from stages.errors import InputError
+from stages.geodesy import EnuFrame
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """A timed path of a vehicle's reference point in the ENU frame (SI units, yaw from east)."""
+
+    t_s: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    yaw: np.ndarray
+    speed: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.t_s)
+
+    def xy(self) -> np.ndarray:
+        return np.column_stack([self.x, self.y])
+
+    def until(self, t_end_s: float) -> "Trajectory":
+        keep = self.t_s <= t_end_s
+        return Trajectory(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
+
+
+def heading_and_speed(t_s: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Yaw and speed from positions by central differences; yaw held through standstills."""
+    vx, vy = np.gradient(x, t_s), np.gradient(y, t_s)
+    speed = np.hypot(vx, vy)
+    yaw = np.arctan2(vy, vx)
+    moving = speed > 0.05
+    if moving.any():
+        idx = np.where(moving, np.arange(len(t_s)), -1)
+        np.maximum.accumulate(idx, out=idx)
+        first = np.argmax(moving)
+        idx[idx < 0] = first
+        yaw = yaw[idx]
+    return np.unwrap(yaw), speed
+
+
+def from_positions(t_s, x, y, z=None, yaw=None, speed=None) -> Trajectory:
+    """A trajectory from timed positions, deriving yaw and speed where they are not given."""
+    t_s, x, y = (np.asarray(a, dtype=float) for a in (t_s, x, y))
+    yaw_d, speed_d = heading_and_speed(t_s, x, y)
+    return Trajectory(
+        t_s,
+        x,
+        y,
+        np.zeros_like(x) if z is None else np.asarray(z, dtype=float),
+        yaw_d if yaw is None else np.unwrap(np.asarray(yaw, dtype=float)),
+        speed_d if speed is None else np.asarray(speed, dtype=float),
+    )
+
+
+def _optional(table, name):
+    col = table.get(name)
+    return None if col is None or np.isnan(col).any() else col
+
+
+def read_trajectory(path: Path, frame: EnuFrame | None = None) -> Trajectory:
+    """Read a CSV (ENU metres) or GPX (geodetic; put into ``frame``, or one at its first point)."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError(path, "no such file")
+    if path.suffix.lower() == ".gpx":
+        from stages.gps import read_gpx
+
+        fixes = read_gpx(path).fixes
+        frame = frame or EnuFrame(fixes.lat[0], fixes.lon[0], fixes.alt[0])
+        e, n, u = frame.to_enu(fixes.lat, fixes.lon, fixes.alt)
+        t = fixes.utc_s - fixes.utc_s[0]
+        return from_positions(t, e, n, u)
+    try:
+        table = read_table(path)
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise InputError(path, f"not a readable CSV table ({exc})") from None
+    missing = {"t_s", "x", "y"} - set(table)
+    if missing:
+        raise InputError(path, f"missing column(s) {sorted(missing)}; need t_s, x, y[, z, yaw, speed]")
+    for name in ("t_s", "x", "y"):
+        if table[name].dtype.kind != "f" or np.isnan(table[name]).any():
+            raise InputError(path, f"column '{name}' has non-numeric or empty values")
+    if len(table["t_s"]) < 2:
+        raise InputError(path, "fewer than two samples")
+    if np.any(np.diff(table["t_s"]) <= 0):
+        raise InputError(path, "t_s is not strictly increasing")
+    return from_positions(
+        table["t_s"], table["x"], table["y"], _optional(table, "z"), _optional(table, "yaw"), _optional(table, "speed")
+    )

@@ -1,0 +1,88 @@
+"""Shared fixtures: small synthetic clips written from scratch (video, NMEA, camera, scene)."""
+from __future__ import annotations
+
+import datetime as dt
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pynmea2
+import pytest
+import yaml
+
+from stages.geodesy import EnuFrame
+
+ORIGIN = EnuFrame(47.3769, 8.5417, 408.0)
+VIDEO_START = dt.datetime(2026, 5, 14, 9, 30, 0, tzinfo=dt.timezone.utc)
+SAMPLE_VIDEOS = Path(__file__).resolve().parents[1] / "sample_videos"
+
+
+def sample_clip_dirs() -> list[Path]:
+    return sorted(p.parent for p in SAMPLE_VIDEOS.glob("*/scene.yaml"))
+
+
+def write_video(path: Path, frames: int = 30, fps: float = 30.0, size=(160, 96)) -> Path:
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    rng = np.random.default_rng(0)
+    texture = rng.integers(0, 255, (size[1], size[0] * 4, 3), dtype=np.uint8)
+    for i in range(frames):
+        writer.write(np.ascontiguousarray(texture[:, 2 * i : 2 * i + size[0]]))
+    writer.release()
+    return path
+
+
+def _dm(value: float, width: int) -> tuple[str, str]:
+    degrees = int(abs(value))
+    minutes = (abs(value) - degrees) * 60
+    return f"{degrees:0{width}d}{minutes:08.5f}"
+
+
+def nmea_epoch(utc: dt.datetime, lat: float, lon: float, alt: float, hdop=1.0, speed_m_s=0.0, course=0.0, quality=1):
+    """An RMC and a GGA sentence (with checksums) for one fix."""
+    time = utc.strftime("%H%M%S.") + f"{utc.microsecond // 10000:02d}"
+    ns, ew = ("N" if lat >= 0 else "S"), ("E" if lon >= 0 else "W")
+    lat_s, lon_s = _dm(lat, 2), _dm(lon, 3)
+    status = "A" if quality > 0 else "V"
+    rmc = pynmea2.RMC("GP", "RMC", (time, status, lat_s, ns, lon_s, ew, f"{speed_m_s / 0.514444:.2f}",
+                                    f"{course:.1f}", utc.strftime("%d%m%y"), "", "", "A"))  # fmt: skip
+    gga = pynmea2.GGA("GP", "GGA", (time, lat_s, ns, lon_s, ew, str(quality), "08", f"{hdop:.1f}",
+                                    f"{alt:.2f}", "M", "0.0", "M", "", ""))  # fmt: skip
+    return [str(rmc), str(gga)]
+
+
+def write_nmea(path: Path, t_s: np.ndarray, e: np.ndarray, n: np.ndarray, start=VIDEO_START, extra_lines=()) -> Path:
+    lat, lon, alt = ORIGIN.to_geodetic(e, n, np.zeros_like(e))
+    lines = []
+    for t, la, lo, al in zip(t_s, lat, lon, alt):
+        lines += nmea_epoch(start + dt.timedelta(seconds=float(t)), la, lo, al)
+    path.write_text("\n".join([*lines, *extra_lines]) + "\n")
+    return path
+
+
+@pytest.fixture
+def make_clip(tmp_path):
+    """Build a small clip folder; keyword arguments change one ingredient at a time."""
+
+    def make(name="tiny", frames=30, gps_t_s=None, gps_lines=None, scene_extra=None, camera_extra=None, video=True):
+        clip = tmp_path / name
+        clip.mkdir()
+        if video:
+            write_video(clip / "video.mp4", frames=frames)
+        t_s = np.arange(-1.0, frames / 30 + 1.0, 0.5) if gps_t_s is None else np.asarray(gps_t_s, float)
+        if gps_lines is None:
+            write_nmea(clip / "gps.nmea", t_s, 5.0 * t_s, 0.5 * t_s)
+        else:
+            (clip / "gps.nmea").write_text("\n".join(gps_lines) + "\n")
+        camera = {"width": 160, "height": 96, "model": "PINHOLE", "fx": 120.0, "fy": 120.0, "cx": 80.0, "cy": 48.0,
+                  "mount": {"position_m": [1.8, 0.0, 1.3], "rpy_deg": [0.0, 3.0, 0.0]},
+                  "gps_antenna_m": [1.2, 0.0, 1.4], **(camera_extra or {})}  # fmt: skip
+        (clip / "camera.yaml").write_text(yaml.safe_dump(camera))
+        scene = {"name": name, "gps": "gps.nmea", "camera": "camera.yaml", "video_start_utc": VIDEO_START.isoformat(),
+                 "origin": {"lat": ORIGIN.lat, "lon": ORIGIN.lon, "alt": ORIGIN.alt}}  # fmt: skip
+        if video:
+            scene["video"] = "video.mp4"
+        scene.update(scene_extra or {})
+        (clip / "scene.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
+        return clip
+
+    return make
