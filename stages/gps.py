@@ -106,9 +106,7 @@ def _float_or_nan(value) -> float:
 def read_nmea(path: Path) -> GpsLog:
     """RMC and GGA sentences merged per epoch; checksums verified; GGA gets its date from RMC."""
     faults = GpsFaults()
-    epochs: dict[dt.time, dict] = {}
-    dates: dict[dt.time, dt.date] = {}
-    order: list[dt.time] = []
+    epochs: dict[dt.time, dict] = {}  # in order of first appearance
     records = 0
     for line in Path(path).read_text(errors="replace").splitlines():
         line = line.strip()
@@ -129,48 +127,57 @@ def read_nmea(path: Path) -> GpsLog:
         if msg.timestamp is None:
             faults.unparsable += 1
             continue
-        epoch = epochs.setdefault(msg.timestamp, {"valid": True})
-        if not order or order[-1] != msg.timestamp:
-            order.append(msg.timestamp)
+        epoch = epochs.setdefault(msg.timestamp, {"valid": True, "kinds": set(), "duplicated": False})
+        if kind in epoch["kinds"]:  # the same epoch logged twice: keep the first
+            epoch["duplicated"] = True
+            continue
+        epoch["kinds"].add(kind)
         try:
-            if kind == "RMC":
-                if msg.datestamp is not None:
-                    dates[msg.timestamp] = msg.datestamp
-                epoch["valid"] &= msg.status == "A"
-                epoch.setdefault("lat", msg.latitude)
-                epoch.setdefault("lon", msg.longitude)
-                epoch["speed"] = _float_or_nan(msg.spd_over_grnd) * KNOT_M_S
-                epoch["course"] = _float_or_nan(msg.true_course)
-            else:
-                quality = int(msg.gps_qual or 0)
-                epoch["valid"] &= quality > 0
-                epoch["lat"], epoch["lon"] = msg.latitude, msg.longitude
-                epoch["alt"] = _float_or_nan(msg.altitude) + (_float_or_nan(msg.geo_sep) if msg.geo_sep else 0.0)
-                epoch["hdop"] = _float_or_nan(msg.horizontal_dil)
-                epoch["fix"] = quality
+            _merge_sentence(epoch, kind, msg)
         except (ValueError, TypeError):
             faults.unparsable += 1
             epoch["valid"] = False
-    if not dates and epochs:
+    faults.duplicate_time += sum(e["duplicated"] for e in epochs.values())
+    return _clean(path, _dated_fixes(path, epochs, faults), "nmea", records, faults)
+
+
+def _merge_sentence(epoch: dict, kind: str, msg) -> None:
+    if kind == "RMC":
+        epoch["date"] = msg.datestamp
+        epoch["valid"] &= msg.status == "A"
+        epoch.setdefault("lat", msg.latitude)
+        epoch.setdefault("lon", msg.longitude)
+        epoch["speed"] = _float_or_nan(msg.spd_over_grnd) * KNOT_M_S
+        epoch["course"] = _float_or_nan(msg.true_course)
+    else:
+        quality = int(msg.gps_qual or 0)
+        epoch["valid"] &= quality > 0
+        epoch["lat"], epoch["lon"] = msg.latitude, msg.longitude
+        # GGA gives height above the geoid; ENU needs height above the ellipsoid.
+        epoch["alt"] = _float_or_nan(msg.altitude) + (_float_or_nan(msg.geo_sep) if msg.geo_sep else 0.0)
+        epoch["hdop"] = _float_or_nan(msg.horizontal_dil)
+        epoch["fix"] = quality
+
+
+def _dated_fixes(path: Path, epochs: dict[dt.time, dict], faults: GpsFaults) -> list[dict]:
+    """Valid epochs as fix rows with UTC seconds; epochs without an RMC take the last RMC's date."""
+    dates = [e["date"] for e in epochs.values() if e.get("date")]
+    if epochs and not dates:
         raise InputError(path, "no RMC sentence with a date; cannot place the fixes in time")
     rows = []
-    last_date = next(iter(dates.values()), None)
-    previous: dt.time | None = None
-    for time in order:
-        epoch = epochs.pop(time, None)
-        if epoch is None:  # a repeated epoch, merged already
-            faults.duplicate_time += 1
-            continue
-        if time in dates:
-            last_date = dates[time]
-        elif previous is not None and time < previous:  # GGA-only epoch past midnight
-            last_date = last_date + dt.timedelta(days=1)
+    date, previous = (dates[0] if dates else None), None
+    for time, epoch in epochs.items():
+        if epoch.get("date"):
+            date = epoch["date"]
+        elif previous is not None and time < previous:  # a GGA-only epoch just past midnight
+            date = date + dt.timedelta(days=1)
         previous = time
-        if not epoch.pop("valid") or "lat" not in epoch:
+        if not epoch["valid"] or "lat" not in epoch:
             faults.no_fix += 1
             continue
-        rows.append({"utc_s": _utc_s(last_date, time), "fix": 1.0, **epoch})
-    return _clean(path, rows, "nmea", records, faults)
+        fields_ = {k: v for k, v in epoch.items() if k in ("lat", "lon", "alt", "hdop", "fix", "speed", "course")}
+        rows.append({"utc_s": _utc_s(date, time), "fix": 1.0, **fields_})
+    return rows
 
 
 # -- GPX 1.1 ----------------------------------------------------------------------------------
