@@ -1,0 +1,75 @@
+"""Synthetic drives with realistic dynamics, for tests and the benchmark.
+
+Each is integrated from a speed and a curvature profile over time, as a car drives: the heading
+turns at speed times curvature and the reference point moves along its heading.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from stages.trajectory import Trajectory
+
+RATE_HZ = 30.0
+
+
+def drive(t_s: np.ndarray, speed_m_s: np.ndarray, curvature_1_m: np.ndarray, yaw0: float = 0.0) -> Trajectory:
+    """Integrate speed and curvature profiles (trapezoidal) into a trajectory from the origin."""
+    dt = np.diff(t_s)
+    yaw_rate = speed_m_s * curvature_1_m
+    yaw = yaw0 + np.concatenate([[0.0], np.cumsum((yaw_rate[1:] + yaw_rate[:-1]) / 2 * dt)])
+    vx, vy = speed_m_s * np.cos(yaw), speed_m_s * np.sin(yaw)
+    x = np.concatenate([[0.0], np.cumsum((vx[1:] + vx[:-1]) / 2 * dt)])
+    y = np.concatenate([[0.0], np.cumsum((vy[1:] + vy[:-1]) / 2 * dt)])
+    return Trajectory(t_s, x, y, np.zeros_like(x), yaw, speed_m_s)
+
+
+def _clock(duration_s: float) -> np.ndarray:
+    return np.arange(0.0, duration_s + 1e-9, 1 / RATE_HZ)
+
+
+def straight(speed_m_s: float, duration_s: float) -> Trajectory:
+    t = _clock(duration_s)
+    return drive(t, np.full_like(t, speed_m_s), np.zeros_like(t))
+
+
+def circle(radius_m: float, speed_m_s: float, duration_s: float) -> Trajectory:
+    t = _clock(duration_s)
+    return drive(t, np.full_like(t, speed_m_s), np.full_like(t, 1 / radius_m))
+
+
+def s_curve(radius_m: float, speed_m_s: float, duration_s: float) -> Trajectory:
+    """Left then right: curvature a sine of period ``duration_s`` peaking at 1/radius."""
+    t = _clock(duration_s)
+    return drive(t, np.full_like(t, speed_m_s), np.sin(2 * np.pi * t / duration_s) / radius_m)
+
+
+def smooth_step(t_s: np.ndarray, t0_s: float, t1_s: float) -> np.ndarray:
+    """0 before t0, 1 after t1, a cosine ramp between (continuous acceleration)."""
+    u = np.clip((t_s - t0_s) / (t1_s - t0_s), 0.0, 1.0)
+    return (1 - np.cos(np.pi * u)) / 2
+
+
+def stop_and_go(cruise_m_s: float = 10.0, accel_m_s2: float = 2.5, stop_s: float = 2.0) -> Trajectory:
+    """Cruise, brake to a standstill, stand, and pull away again, on a 30 m radius bend."""
+    ramp = np.pi / 2 * cruise_m_s / accel_m_s2  # a cosine ramp peaks at pi/2 times its mean rate
+    t1 = 2.0
+    t2 = t1 + ramp
+    t3 = t2 + stop_s
+    t4 = t3 + ramp
+    t = _clock(t4 + 2.0)
+    speed = cruise_m_s * (1 - smooth_step(t, t1, t2) + smooth_step(t, t3, t4))
+    return drive(t, speed, np.full_like(t, 1 / 30.0))
+
+
+def coast_down(speed_m_s: float, duration_s: float, decel_m_s2: float) -> Trajectory:
+    """A straight run decelerating gently at ``decel_m_s2`` (a car left to roll)."""
+    t = _clock(duration_s)
+    return drive(t, np.maximum(speed_m_s - decel_m_s2 * t, 0.0), np.zeros_like(t))
+
+
+def hairpin(radius_m: float, speed_m_s: float) -> Trajectory:
+    """A straight, a half turn of ``radius_m`` at constant speed, and a straight back."""
+    turn_s = np.pi * radius_m / speed_m_s
+    t = _clock(2.0 + turn_s + 2.0)
+    on_turn = (t >= 2.0) & (t <= 2.0 + turn_s)
+    return drive(t, np.full_like(t, speed_m_s), np.where(on_turn, 1 / radius_m, 0.0))

@@ -1,0 +1,61 @@
+"""The simulated car is at the input's place at the input's time, with either controller."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stages.simulate import synthetic
+from stages.simulate.presets import PRESETS
+from stages.simulate.simulation import simulate_vehicle
+from stages.simulate.vehicle import max_bicycle_steer_rad
+
+SEDAN = PRESETS["sedan"]
+DRIVES = {
+    "straight 10 m/s": lambda: synthetic.straight(10.0, 5.0),
+    "straight 30 m/s": lambda: synthetic.straight(30.0, 5.0),
+    "20 m radius at 10 m/s": lambda: synthetic.circle(20.0, 10.0, 6.0),
+    "S-curve 15 m radius at 8 m/s": lambda: synthetic.s_curve(15.0, 8.0, 10.0),
+    "stop and go": lambda: synthetic.stop_and_go(),
+}
+
+
+@pytest.mark.parametrize("controller", ["pd_servo", "stanley"])
+@pytest.mark.parametrize("drive", DRIVES)
+def test_follows_the_timed_position_within_a_few_centimetres(drive, controller):
+    out = simulate_vehicle(DRIVES[drive](), SEDAN, controller)
+    assert not out.diverged
+    assert out.errors.rms_m <= 0.03
+    assert out.errors.max_m <= 0.06
+    assert out.errors.timing_max_s <= 0.01
+    assert out.infeasible == []
+
+
+def test_output_starts_with_the_lead_in_and_is_time_synchronised_with_the_input():
+    traj = synthetic.straight(10.0, 2.0)
+    out = simulate_vehicle(traj, SEDAN)
+    assert out.t_s[out.input_start] == pytest.approx(traj.t_s[0], abs=1e-9)
+    assert out.t_s[-1] == pytest.approx(traj.t_s[-1], abs=0.01)
+    assert out.speed[0] == pytest.approx(0.0, abs=0.05)  # from rest
+    assert out.speed[out.input_start] == pytest.approx(10.0, abs=0.05)
+
+
+def test_wheels_sink_at_most_two_millimetres_at_30_m_s():
+    out = simulate_vehicle(synthetic.straight(30.0, 4.0), SEDAN)
+    assert 0.0 < out.max_penetration_m <= 0.002
+
+
+def test_steering_stays_within_the_presets_angle_and_rate_limits():
+    # a 4 m radius needs more lock than a sedan's 0.6 rad inner wheel gives (4.9 m turning radius)
+    out = simulate_vehicle(synthetic.circle(4.0, 3.0, 4.0), SEDAN)
+    limit = max_bicycle_steer_rad(SEDAN)
+    assert np.abs(out.steer_rad).max() == pytest.approx(limit, rel=1e-6)  # it asks for the full lock...
+    assert np.abs(out.steer_rad).max() <= limit + 1e-9  # ...and gets no more
+    rate = np.abs(np.diff(out.steer_rad)) / np.diff(out.t_s)
+    assert rate.max() <= SEDAN.max_steer_rate_rad_s + 1e-6
+    assert any(issue.reason == "steering" for issue in out.infeasible)
+
+
+def test_other_presets_follow_the_same_turn():
+    for preset in ("suv", "van"):
+        out = simulate_vehicle(synthetic.circle(25.0, 9.0, 5.0), PRESETS[preset])
+        assert out.errors.rms_m <= 0.03, preset
