@@ -3,7 +3,8 @@
 Each control step the servo looks ``lookahead_s`` ahead on the reference (the paper: three frames).
 
 Drive and brake, eq. 1: ``tau = k * (P_t - P_c) / R_w``, with P_t the reference point one
-look-ahead ahead and P_c the car, measured along the car's heading. Terms beyond the paper's, each
+look-ahead ahead and P_c the car, measured along the reference's heading (on track the car's own;
+off track it still tells a car that slid out whether it is behind). Terms beyond the paper's, each
 needed to be at the right place at the right time rather than only on the path:
 
 * damping: the distance the car's own speed covers in the look-ahead is subtracted from
@@ -24,7 +25,10 @@ from the car's front-axle centre to the target point on the front-axle path (see
 time constant ``l / v``. Beyond the paper: the look-ahead distance is at least ``min_lookahead_m``
 (at walking pace a target 0.1 s ahead is centimetres away and the angle to it is noise), and the
 reference's own chord-to-tangent angle is subtracted, which is the curvature feed-forward: a car
-exactly on a curved path then steers the path's curvature instead of cutting inside it.
+exactly on a curved path then steers the path's curvature instead of cutting inside it. And an
+integral of the reference point's cross-track error turns the wheels a little further: in a
+sustained turn the rear tyres creep sideways, so a front axle exactly on its path leaves the rear
+axle a few centimetres outside the input.
 """
 from __future__ import annotations
 
@@ -59,6 +63,10 @@ class ServoGains:
     """The integrated along-track error is clamped to +-this (anti-wind-up)."""
     min_lookahead_m: float = 1.0
     """The steering target is at least this far ahead along the front-axle path."""
+    cross_track_gain_rad_m_s: float = 0.5
+    """Steering per metre-second of the reference point's integrated cross-track error."""
+    cross_track_limit_m_s: float = 0.1
+    """The integrated cross-track error is clamped to +-this (anti-wind-up)."""
 
 
 def wrap_angle(a):
@@ -80,6 +88,7 @@ class PDServo:
         chord = np.arctan2(front_ty - ref.front_y, front_tx - ref.front_x)
         # Per-step arrays as Python lists: indexing them is several times cheaper than numpy.
         self.ref_x, self.ref_y, self.ref_v = ref.x.tolist(), ref.y.tolist(), ref.speed.tolist()
+        self.ref_cos, self.ref_sin = np.cos(ref.yaw).tolist(), np.sin(ref.yaw).tolist()
         self.target_x, self.target_y = ref.x[ahead].tolist(), ref.y[ahead].tolist()
         self.front_tx, self.front_ty = front_tx.tolist(), front_ty.tolist()
         self.chord_bias = wrap_angle(chord - ref.front_heading).tolist()
@@ -87,14 +96,15 @@ class PDServo:
         self.hold = standstill(ref, lookahead_s).tolist()
         self.actuation = Actuation(p, ref.dt_s)
         self.timing_integral_m_s = 0.0
+        self.cross_track_integral_m_s = 0.0
 
     def drive_force_n(self, k: int, s: VehicleState) -> float:
         """Eq. 1 with damping, feed-forward and the timing integral (see the module docstring)."""
         g = self.g
-        c, sn = math.cos(s.yaw), math.sin(s.yaw)
+        c, sn = self.ref_cos[k], self.ref_sin[k]
         to_target = (self.target_x[k] - s.x) * c + (self.target_y[k] - s.y) * sn
         e_look = to_target - s.speed * self.lookahead_s
-        e_now = along_track_error_m(self.ref_x[k], self.ref_y[k], s)
+        e_now = along_track_error_m(self.ref_x[k], self.ref_y[k], c, sn, s)
         limit = g.timing_limit_m_s
         self.timing_integral_m_s = min(max(self.timing_integral_m_s + e_now * self.dt_s, -limit), limit)
         feedback = (
@@ -105,14 +115,19 @@ class PDServo:
         return self.feedforward[k] + self.mass_kg * feedback
 
     def steer_rad(self, k: int, s: VehicleState) -> float:
-        """Eq. 2 towards the front-axle target, less the reference's own chord angle."""
+        """Eq. 2 towards the front-axle target, less the reference's own chord angle, plus the trim."""
         c, sn = math.cos(s.yaw), math.sin(s.yaw)
         ux = self.front_tx[k] - (s.x + self.p.wheelbase_m * c)
         uy = self.front_ty[k] - (s.y + self.p.wheelbase_m * sn)
         turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
         norm = math.hypot(ux, uy)
         theta = math.acos(min(max((ux * c + uy * sn) / norm, -1.0), 1.0)) if norm > 0 else 0.0
-        return (-theta if turn_direction > 0 else theta) - self.chord_bias[k]
+        # cross-track error of the reference point, > 0 when the input lies left of the car
+        cross = -(self.ref_x[k] - s.x) * self.ref_sin[k] + (self.ref_y[k] - s.y) * self.ref_cos[k]
+        limit = self.g.cross_track_limit_m_s
+        self.cross_track_integral_m_s = min(max(self.cross_track_integral_m_s + cross * self.dt_s, -limit), limit)
+        trim = self.g.cross_track_gain_rad_m_s * self.cross_track_integral_m_s
+        return (-theta if turn_direction > 0 else theta) - self.chord_bias[k] + trim
 
     def command(self, k: int, s: VehicleState) -> Command:
         hold = self.hold[k]

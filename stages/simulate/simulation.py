@@ -13,7 +13,7 @@ import mujoco
 import numpy as np
 
 from stages.simulate.feasibility import FeasibilityIssue, find_infeasible
-from stages.simulate.ground import deepest_penetration_m, ground_along_path
+from stages.simulate.ground import Ground, deepest_penetration_m, ground_along_path
 from stages.simulate.leadin import LeadIn, with_lead_in
 from stages.simulate.metrics import TrackingErrors, tracking_errors
 from stages.simulate.presets import VehiclePreset
@@ -44,7 +44,9 @@ class SimulationOutput:
     steer_rad: np.ndarray
     """Commanded bicycle steering angle."""
     torque_nm: np.ndarray
-    """Sum of drive (> 0) and brake (< 0) torque acting on the front wheels."""
+    """Commanded drive (> 0) or brake (< 0) torque, summed over the two front wheels."""
+    penetration_m: np.ndarray
+    """Deepest tyre penetration into the ground after each control step (sampled at the control rate)."""
     input_start: int
     errors: TrackingErrors
     max_penetration_m: float
@@ -53,6 +55,7 @@ class SimulationOutput:
     diverged: bool
     """The physics became non-finite; the outputs end where it did."""
     wall_time_s: float
+    ground: Ground = field(repr=False)
     mjcf: str = field(repr=False)
 
     @property
@@ -108,11 +111,9 @@ def simulate_vehicle(
     vehicle = Vehicle(model, name, preset)
     _settle(model, data, vehicle, ref, min(lead.initial_speed_m_s, float(traj.speed[0])))
     ctl = make_controller(controller, ref, preset, lookahead_s)
-    drive_brake = vehicle.drive_act + vehicle.brake_act
     ground_id = ground_geom_id(model)
     n = ref.n_input
-    log = np.full((n, 8), np.nan)
-    penetration = 0.0
+    log = np.full((n, 9), np.nan)
     diverged = False
     for k in range(n):
         s = vehicle.state(data)
@@ -122,8 +123,10 @@ def simulate_vehicle(
         cmd = ctl.command(k, s)
         vehicle.apply(data, *cmd)
         mujoco.mj_step(model, data, nstep=nstep)
-        log[k] = (s.x, s.y, s.z, s.yaw, s.speed, s.yaw_rate, cmd.steer_rad, data.actuator_force[drive_brake].sum())
-        penetration = max(penetration, deepest_penetration_m(model, data, ground_id))
+        log[k] = (
+            s.x, s.y, s.z, s.yaw, s.speed, s.yaw_rate, cmd.steer_rad, 2 * cmd.wheel_torque_nm,
+            deepest_penetration_m(model, data, ground_id),
+        )  # fmt: skip
     log = log[:n]
     on_input = slice(input_start, n)
     errors = tracking_errors(
@@ -134,7 +137,7 @@ def simulate_vehicle(
     return SimulationOutput(
         t_s=ref.t_s[:n], x=log[:, 0], y=log[:, 1], z=log[:, 2], yaw=np.unwrap(log[:, 3]), speed=log[:, 4],
         steer_rad=log[:, 6], torque_nm=log[:, 7], input_start=input_start, errors=errors,
-        max_penetration_m=penetration, max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
+        penetration_m=log[:, 8], max_penetration_m=float(log[:, 8].max(initial=0.0)), max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
         infeasible=find_infeasible(traj, preset), diverged=diverged,
-        wall_time_s=time.perf_counter() - started, mjcf=xml,
+        wall_time_s=time.perf_counter() - started, ground=ground, mjcf=xml,
     )  # fmt: skip

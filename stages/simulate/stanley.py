@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from stages.config import stage_config
 from stages.simulate.actuation import Actuation, Command, along_track_error_m, feedforward_force_n, standstill
 from stages.simulate.presets import VehiclePreset
@@ -40,6 +42,7 @@ class Stanley:
         self.g = gains
         self.p = p
         self.ref_x, self.ref_y, self.ref_v = ref.x.tolist(), ref.y.tolist(), ref.speed.tolist()
+        self.ref_cos, self.ref_sin = np.cos(ref.yaw).tolist(), np.sin(ref.yaw).tolist()
         self.front_x, self.front_y = ref.front_x.tolist(), ref.front_y.tolist()
         self.front_heading = ref.front_heading.tolist()
         self.feedforward = feedforward_force_n(ref, p).tolist()
@@ -58,7 +61,7 @@ class Stanley:
 
     def drive_force_n(self, k: int, s: VehicleState) -> float:
         g = self.g
-        along = along_track_error_m(self.ref_x[k], self.ref_y[k], s)
+        along = along_track_error_m(self.ref_x[k], self.ref_y[k], self.ref_cos[k], self.ref_sin[k], s)
         feedback = g.speed_gain_1_s * (self.ref_v[k] - s.speed) + g.integral_gain_1_s2 * along
         return self.feedforward[k] + self.p.mass_kg * feedback
 

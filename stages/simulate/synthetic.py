@@ -67,9 +67,9 @@ def coast_down(speed_m_s: float, duration_s: float, decel_m_s2: float) -> Trajec
     return drive(t, np.maximum(speed_m_s - decel_m_s2 * t, 0.0), np.zeros_like(t))
 
 
-def hairpin(radius_m: float, speed_m_s: float) -> Trajectory:
-    """A straight, a half turn of ``radius_m`` at constant speed, and a straight back."""
+def hairpin(radius_m: float, speed_m_s: float, straight_back_s: float = 2.0) -> Trajectory:
+    """A 2 s straight, a half turn of ``radius_m`` at constant speed, and a straight back."""
     turn_s = np.pi * radius_m / speed_m_s
-    t = _clock(2.0 + turn_s + 2.0)
+    t = _clock(2.0 + turn_s + straight_back_s)
     on_turn = (t >= 2.0) & (t <= 2.0 + turn_s)
     return drive(t, np.full_like(t, speed_m_s), np.where(on_turn, 1 / radius_m, 0.0))

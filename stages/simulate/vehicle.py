@@ -3,9 +3,9 @@
 An H-shaped chassis (a spine between the axles and two axle beams) carries a wheel at each corner.
 Every wheel hangs on a translational suspension axis perpendicular to the ground whose spring
 carries the car's weight; each wheel rolls on its own hinge; the front wheels also turn on a
-steering hinge. Drive torque acts on the front wheels' rolling hinges through motors, braking
-through dampers on the same hinges (a brake resists rotation and can never spin a wheel
-backwards); constant friction on every rolling hinge is the rolling resistance. A car-shaped box
+steering hinge. Drive torque acts on the front wheels' rolling hinges through motors; braking is
+dry friction on the same hinges (set per control step: a brake resists rotation and can never spin
+a wheel backwards); a constant dry friction on every rolling hinge is the rolling resistance. A car-shaped box
 shell covers it, with a three-part front bumper (left, centre, right), each part on its own
 sliding and turning joints with a stiff spring, ready for crash deformation.
 
@@ -31,8 +31,6 @@ GROUND_BITS, TYRE_BITS, SHELL_BITS = 1, 2, 4
 
 STEER_KP_NM_RAD = 8e3
 STEER_KV_NMS_RAD = 300.0
-BRAKE_KV_NMS_RAD = 5e4
-"""Brake damper gain: a wheel turning at 0.05 rad/s already meets the full brake torque of a sedan."""
 BUMPER_STIFFNESS_N_M = 2e5
 BUMPER_DAMPING_NS_M = 5e3
 BUMPER_MASS_KG = 5.0
@@ -54,6 +52,11 @@ def sprung_mass_kg(p: VehiclePreset) -> float:
     return p.mass_kg - 4 * (p.wheel_mass_kg + 1.0) - 3 * BUMPER_MASS_KG
 
 
+def rolling_resistance_nm(p: VehiclePreset) -> float:
+    """Rolling resistance as a dry-friction torque on each rolling hinge (a quarter of the weight)."""
+    return p.rolling_resistance * p.mass_kg / 4 * GRAVITY_M_S2 * p.wheel_radius_m
+
+
 def _wheel_mjcf(name: str, corner: str, p: VehiclePreset) -> str:
     """One corner: suspension slide (and steering hinge in front), then the rolling wheel."""
     front = corner in FRONT
@@ -71,7 +74,6 @@ def _wheel_mjcf(name: str, corner: str, p: VehiclePreset) -> str:
         else ""
     )
     m_w = p.wheel_mass_kg
-    rolling_nm = p.rolling_resistance * p.mass_kg / 4 * GRAVITY_M_S2 * r
     return f"""
       <body name="{name}{corner}_upright" pos="{_f(x, y, r)}">
         <inertial pos="0 0 0" mass="1" diaginertia="0.05 0.05 0.05"/>
@@ -80,7 +82,7 @@ def _wheel_mjcf(name: str, corner: str, p: VehiclePreset) -> str:
         {steer}
         <body name="{name}{corner}_wheel">
           <inertial pos="0 0 0" mass="{m_w:.6g}" diaginertia="{_f(m_w * r * r / 4, m_w * r * r / 2, m_w * r * r / 4)}"/>
-          <joint name="{name}{corner}_spin" type="hinge" axis="0 1 0" frictionloss="{rolling_nm:.6g}"/>
+          <joint name="{name}{corner}_spin" type="hinge" axis="0 1 0" frictionloss="{rolling_resistance_nm(p):.6g}"/>
           <geom name="{name}{corner}_tyre" type="sphere" size="{r:.6g}" contype="{TYRE_BITS}" conaffinity="{GROUND_BITS}"
                 friction="{p.tyre_friction:.6g} 0.005 0.0001" condim="3" solref="{TYRE_SOLREF_S:.6g} 1" rgba="0 0 0 0" group="3"/>
           <geom type="cylinder" size="{_f(r, 0.11)}" euler="1.5708 0 0" contype="0" conaffinity="0" material="tyre"/>
@@ -139,9 +141,7 @@ def vehicle_mjcf(name: str, p: VehiclePreset, pos: tuple[float, float, float], y
         f"""
     <position name="{name}{c}_steer" joint="{name}{c}_steer" kp="{STEER_KP_NM_RAD:.6g}" kv="{STEER_KV_NMS_RAD:.6g}"
               ctrlrange="{_f(-p.max_steer_rad, p.max_steer_rad)}"/>
-    <motor name="{name}{c}_drive" joint="{name}{c}_spin" ctrlrange="{_f(0, p.max_drive_torque_nm)}"/>
-    <damper name="{name}{c}_brake" joint="{name}{c}_spin" kv="{BRAKE_KV_NMS_RAD:.6g}" ctrlrange="0 1"
-            forcerange="{_f(-p.max_brake_torque_nm, p.max_brake_torque_nm)}"/>"""
+    <motor name="{name}{c}_drive" joint="{name}{c}_spin" ctrlrange="{_f(0, p.max_drive_torque_nm)}"/>"""
         for c in FRONT
     )
     excludes = f"""
@@ -226,7 +226,8 @@ class Vehicle:
         self.front_spin_dofs = self.spin_dofs[:2]
         self.steer_act = [model.actuator(f"{name}{c}_steer").id for c in FRONT]
         self.drive_act = [model.actuator(f"{name}{c}_drive").id for c in FRONT]
-        self.brake_act = [model.actuator(f"{name}{c}_brake").id for c in FRONT]
+        self.model = model
+        self.rolling_resistance_nm = rolling_resistance_nm(preset)
         self.max_steer_rad = max_bicycle_steer_rad(preset)
 
     def spawn(self, data: mujoco.MjData, x: float, y: float, z: float, yaw: float, speed: float) -> None:
@@ -249,23 +250,20 @@ class Vehicle:
     def apply(self, data: mujoco.MjData, steer_rad: float, wheel_torque_nm: float, hold: bool) -> None:
         """Steer (bicycle angle, split by Ackermann) and drive or brake each front wheel.
 
-        A positive torque drives; a negative one is braking, realised by the brake dampers so it
-        opposes the wheel's rotation and fades to nothing as the wheel stops. ``hold`` applies the
-        full brake, which is how a standstill is held.
+        A positive torque drives through the motors; a negative one brakes. A brake is dry
+        friction on the wheel's rolling hinge (MuJoCo's joint friction loss, a constraint): it
+        opposes rotation up to its torque, stops the wheel and never spins it backwards, so it
+        also holds a standstill without creep (``hold`` applies the full brake).
         """
         p = self.preset
         left, right = ackermann_angles(steer_rad, p.wheelbase_m, p.track_m)
         data.ctrl[self.steer_act[0]] = left
         data.ctrl[self.steer_act[1]] = right
-        drive = min(max(wheel_torque_nm, 0.0), p.max_drive_torque_nm)
-        for act, dof in zip(self.brake_act, self.front_spin_dofs):
-            if hold:
-                data.ctrl[act] = 1.0
-            else:
-                brake_nm = min(max(-wheel_torque_nm, 0.0), p.max_brake_torque_nm)
-                data.ctrl[act] = min(brake_nm / (BRAKE_KV_NMS_RAD * max(abs(data.qvel[dof]), 1e-6)), 1.0)
-        data.ctrl[self.drive_act[0]] = 0.0 if hold else drive
-        data.ctrl[self.drive_act[1]] = 0.0 if hold else drive
+        drive = 0.0 if hold else min(max(wheel_torque_nm, 0.0), p.max_drive_torque_nm)
+        brake = p.max_brake_torque_nm if hold else min(max(-wheel_torque_nm, 0.0), p.max_brake_torque_nm)
+        data.ctrl[self.drive_act[0]] = drive
+        data.ctrl[self.drive_act[1]] = drive
+        self.model.dof_frictionloss[self.front_spin_dofs] = self.rolling_resistance_nm + brake
 
 
 def compile_world(xml: str) -> tuple[mujoco.MjModel, mujoco.MjData]:
