@@ -4,7 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from stages import ingest
+from stages import ingest, sfm, track
 from stages.artifacts import Run
 
 
@@ -20,6 +20,8 @@ class StageSpec:
 
 STAGES: tuple[StageSpec, ...] = (
     StageSpec("ingest", ingest.run, ingest.IngestConfig, (), "frame table, GPS on video time in ENU, camera"),
+    StageSpec("track", track.run, track.TrackConfig, ("ingest",), "KLT feature tracks with forward-backward check"),
+    StageSpec("sfm", sfm.run, sfm.SfmConfig, ("ingest", "track"), "COLMAP structure from motion on keyframes"),
 )
 BY_NAME = {s.name: s for s in STAGES}
 

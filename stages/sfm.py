@@ -1,0 +1,343 @@
+"""SfM: camera poses of keyframes by COLMAP structure from motion (paper sec. 6.2).
+
+Keyframes are chosen by parallax of the KLT tracks (a standstill adds none). The tracks become
+COLMAP keypoints, and matches between every pair of keyframes within ``match_window`` of each
+other along the tracks; COLMAP verifies the pairs geometrically (RANSAC, which also rejects the
+tracks on moving cars) and maps them, incrementally or globally. ``matcher: sift`` instead runs
+COLMAP's own SIFT extraction and sequential matching on the same keyframes, as a baseline.
+
+Writes ``sfm/database.db``, ``sfm/model/<k>/`` (COLMAP binary models, largest first),
+``sfm/poses.csv`` (frame, t_s, model, qw, qx, qy, qz, tx, ty, tz as cam_from_world).
+"""
+from __future__ import annotations
+
+import shutil
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterator, Literal
+
+import cv2
+import numpy as np
+import pycolmap
+
+from stages.artifacts import Run
+from stages.config import stage_config
+from stages.errors import InputError
+from stages.video import iter_frames
+
+STAGE = "sfm"
+# COLMAP puts the centre of the top-left pixel at (0.5, 0.5); OpenCV (KLT, camera files) at (0, 0).
+COLMAP_FROM_OPENCV_PX = 0.5
+
+
+@stage_config
+class SfmConfig:
+    mapper: Literal["incremental", "global"] = "incremental"
+    matcher: Literal["klt", "sift"] = "klt"
+    keyframe_parallax_px: float = 12.0
+    """A new keyframe when the tracks' median displacement since the last keyframe reaches this."""
+    keyframe_min_overlap: float = 0.5
+    """... or when fewer than this fraction of the last keyframe's tracks remain (and they moved)."""
+    match_window: int = 6
+    """Keyframes matched with each of the next ``match_window`` keyframes sharing its tracks."""
+    min_pair_matches: int = 30
+    init_max_forward_motion: float = 1.0
+    """COLMAP's limit on how much of an initial pair's baseline lies along the view; a dashcam
+    moves along its optical axis, and COLMAP's default (0.95) rejects every such pair."""
+    init_min_tri_angle_deg: float = 8.0
+    """Smallest median triangulation angle of the initial pair (COLMAP's default is 16)."""
+    seed: int = 0
+    """COLMAP's random seed, for reproducible models."""
+
+
+@dataclass
+class SfmResult:
+    mapper: str
+    matcher: str
+    frames: int
+    keyframes: int
+    registered: int
+    """Keyframes registered in the largest model."""
+    registered_fraction: float
+    models: list[int] = field(default_factory=list)
+    """Registered keyframes per model, largest first."""
+    points3d: int = 0
+    mean_reprojection_error_px: float = float("nan")
+    inlier_ratio: float = float("nan")
+    """Verified inlier matches over all matches written (outlier tracks, e.g. moving cars)."""
+    verified_pairs: int = 0
+    matching_s: float = 0.0
+    mapping_s: float = 0.0
+    seconds_per_keyframe: float = 0.0
+    camera_refined: bool = False
+    """The focal length was refined because the camera file gave only a field-of-view guess."""
+
+
+@dataclass(frozen=True)
+class TrackTable:
+    """KLT observations grouped by frame."""
+
+    track_id: np.ndarray
+    frame: np.ndarray
+    xy: np.ndarray
+    starts: np.ndarray
+    """Index of each frame's first observation (observations sorted by frame, then track)."""
+
+    @classmethod
+    def from_npz(cls, data: dict[str, np.ndarray], frames: int) -> "TrackTable":
+        order = np.lexsort((data["track_id"], data["frame"]))
+        frame = data["frame"][order]
+        xy = np.column_stack([data["x"], data["y"]])[order].astype(np.float64)
+        return cls(data["track_id"][order], frame, xy, np.searchsorted(frame, np.arange(frames + 1)))
+
+    def at(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        s, e = self.starts[frame], self.starts[frame + 1]
+        return self.track_id[s:e], self.xy[s:e]
+
+
+def select_keyframes(tracks: TrackTable, frames: int, cfg: SfmConfig) -> list[int]:
+    """Frames where the tracks have moved ``keyframe_parallax_px`` since the last keyframe."""
+    keyframes = [0]
+    last_ids, last_xy = tracks.at(0)
+    for k in range(1, frames):
+        ids, xy = tracks.at(k)
+        common, i_last, i_now = np.intersect1d(last_ids, ids, assume_unique=True, return_indices=True)
+        if len(common) == 0:
+            parallax, overlap = np.inf, 0.0
+        else:
+            parallax = float(np.median(np.linalg.norm(xy[i_now] - last_xy[i_last], axis=1)))
+            overlap = len(common) / max(len(last_ids), 1)
+        lost_with_motion = overlap < cfg.keyframe_min_overlap and parallax >= cfg.keyframe_parallax_px / 3
+        if parallax >= cfg.keyframe_parallax_px or lost_with_motion:
+            keyframes.append(k)
+            last_ids, last_xy = ids, xy
+    return keyframes
+
+
+def colmap_camera(camera: dict) -> pycolmap.Camera:
+    """The camera file as a COLMAP camera (params in COLMAP's order for the model)."""
+    fx, fy, cx, cy = camera["fx"], camera["fy"], camera["cx"] + COLMAP_FROM_OPENCV_PX, camera["cy"] + COLMAP_FROM_OPENCV_PX
+    model = camera["model"]
+    focal = [fx] if model.startswith("SIMPLE") or model == "RADIAL" else [fx, fy]
+    params = focal + [cx, cy] + list(camera["distortion"])
+    return pycolmap.Camera(
+        camera_id=1, model=model, width=camera["width"], height=camera["height"], params=params,
+        has_prior_focal_length=bool(camera["calibrated"]),
+    )  # fmt: skip
+
+
+def image_name(frame: int) -> str:
+    return f"frame_{frame:06d}.png"
+
+
+def write_images_and_rig(db: pycolmap.Database, camera: pycolmap.Camera, keyframes: list[int]) -> None:
+    """One camera, one rig, and an image with its frame per keyframe (COLMAP >= 3.12 data model)."""
+    db.write_camera(camera, use_camera_id=True)
+    rig = pycolmap.Rig(rig_id=1)
+    rig.add_ref_sensor(pycolmap.sensor_t(pycolmap.SensorType.CAMERA, camera.camera_id))
+    db.write_rig(rig, use_rig_id=True)
+    for image_id, k in enumerate(keyframes, start=1):
+        image = pycolmap.Image(name=image_name(k), camera_id=camera.camera_id, image_id=image_id)
+        db.write_image(image, use_image_id=True)
+        frame = pycolmap.Frame(rig_id=1, frame_id=image_id)
+        frame.add_data_id(image.data_id)
+        db.write_frame(frame, use_frame_id=True)
+
+
+def write_klt_matches(db_path: Path, camera: pycolmap.Camera, tracks: TrackTable, keyframes: list[int], cfg: SfmConfig) -> int:
+    """KLT observations as keypoints; matches between keyframes within the window along tracks."""
+    per_key = [tracks.at(k) for k in keyframes]
+    pairs = 0
+    with pycolmap.Database.open(str(db_path)) as db:
+        write_images_and_rig(db, camera, keyframes)
+        for image_id, (_, xy) in enumerate(per_key, start=1):
+            db.write_keypoints(image_id, (xy + COLMAP_FROM_OPENCV_PX).astype(np.float32))
+        for i in range(len(keyframes)):
+            for j in range(i + 1, min(i + 1 + cfg.match_window, len(keyframes))):
+                _, a, b = np.intersect1d(per_key[i][0], per_key[j][0], assume_unique=True, return_indices=True)
+                if len(a) >= cfg.min_pair_matches:
+                    db.write_matches(i + 1, j + 1, np.column_stack([a, b]).astype(np.uint32))
+                    pairs += 1
+    pycolmap.geometric_verification(
+        str(db_path), pycolmap.GeometricVerifierOptions(), pycolmap.ExistingMatchedPairingOptions(),
+        pycolmap.TwoViewGeometryOptions(),
+    )  # fmt: skip
+    return pairs
+
+
+def write_sift_matches(db_path: Path, image_dir: Path, camera: pycolmap.Camera, video: Path, keyframes: list[int], cfg: SfmConfig) -> int:
+    """COLMAP's SIFT on the keyframe images, matched sequentially over the same window."""
+    wanted = set(keyframes)
+    image_dir.mkdir(parents=True, exist_ok=True)
+    for k, frame in enumerate(iter_frames(video)):
+        if k in wanted:
+            cv2.imwrite(str(image_dir / image_name(k)), frame)
+    reader = pycolmap.ImageReaderOptions(camera_model=camera.model.name, camera_params=",".join(map(str, camera.params)))
+    pycolmap.extract_features(str(db_path), str(image_dir), [image_name(k) for k in keyframes], pycolmap.CameraMode.SINGLE, reader)
+    pycolmap.match_sequential(str(db_path), pycolmap.FeatureMatchingOptions(), pycolmap.SequentialPairingOptions(overlap=cfg.match_window))
+    return len(keyframes)
+
+
+def map_database(db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, calibrated: bool) -> dict[int, pycolmap.Reconstruction]:
+    """Run the chosen mapper; intrinsics stay fixed for a calibrated camera (see notes: forward
+    motion with focal refinement switched on fails to register beyond the initial pair)."""
+    pycolmap.set_random_seed(cfg.seed)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.mapper == "incremental":
+        options = pycolmap.IncrementalPipelineOptions(extract_colors=False, multiple_models=True, min_model_size=3, random_seed=cfg.seed)
+        options.ba_refine_focal_length = options.ba_refine_extra_params = options.ba_refine_principal_point = False
+        options.mapper.abs_pose_refine_focal_length = options.mapper.abs_pose_refine_extra_params = False
+        options.mapper.init_max_forward_motion = cfg.init_max_forward_motion
+        options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
+        return pycolmap.incremental_mapping(str(db_path), str(image_dir), str(out_dir), options)
+    options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed)
+    options.mapper.bundle_adjustment.refine_focal_length = False
+    options.mapper.bundle_adjustment.refine_extra_params = False
+    options.mapper.bundle_adjustment.refine_principal_point = False
+    return pycolmap.global_mapping(str(db_path), str(image_dir), str(out_dir), options)
+
+
+def refine_intrinsics(rec: pycolmap.Reconstruction) -> None:
+    """For a camera known only by a field-of-view guess: bundle adjustment with the focal free."""
+    options = pycolmap.BundleAdjustmentOptions(refine_focal_length=True, refine_extra_params=False, refine_principal_point=False)
+    pycolmap.bundle_adjustment(rec, options)
+
+
+def inlier_ratio(db_path: Path) -> tuple[float, int]:
+    with pycolmap.Database.open(str(db_path)) as db:
+        matches = sum(len(m) for m in db.read_all_matches()[1]) if db.num_matches() else 0
+        inliers = db.num_inlier_matches()
+        verified = db.num_verified_image_pairs()
+    return (inliers / matches if matches else float("nan")), verified
+
+
+def pose_rows(models: list[pycolmap.Reconstruction], frame_of: dict[str, int], frames_t: np.ndarray) -> dict[str, list]:
+    rows: dict[str, list] = {k: [] for k in ("frame", "t_s", "model", "qw", "qx", "qy", "qz", "tx", "ty", "tz")}
+    for model_id, rec in enumerate(models):
+        for image in sorted(rec.images.values(), key=lambda im: frame_of[im.name]):
+            if not image.has_pose:
+                continue
+            pose = image.cam_from_world()
+            qx, qy, qz, qw = pose.rotation.quat
+            frame = frame_of[image.name]
+            for key, value in zip(rows, (frame, frames_t[frame], model_id, qw, qx, qy, qz, *pose.translation)):
+                rows[key].append(value)
+    return rows
+
+
+@contextmanager
+def colmap_log(path: Path) -> Iterator[None]:
+    """Send COLMAP's (glog) messages to ``path`` instead of the terminal."""
+    saved = pycolmap.logging.logtostderr, pycolmap.logging.alsologtostderr, pycolmap.logging.stderrthreshold
+    pycolmap.logging.logtostderr = pycolmap.logging.alsologtostderr = False
+    pycolmap.logging.stderrthreshold = 3  # FATAL only
+    for level in (pycolmap.logging.INFO, pycolmap.logging.WARNING, pycolmap.logging.ERROR):
+        pycolmap.logging.set_log_destination(level, str(path) + ".")
+    try:
+        yield
+    finally:
+        pycolmap.logging.logtostderr, pycolmap.logging.alsologtostderr, pycolmap.logging.stderrthreshold = saved
+
+
+def run(run: Run, cfg: SfmConfig) -> SfmResult:
+    with colmap_log(run.dir(STAGE) / "colmap.log"):
+        return _run(run, cfg)
+
+
+def _run(run: Run, cfg: SfmConfig) -> SfmResult:
+    camera_file = run.read_json("ingest", "camera.json")
+    frames_t = run.read_table("ingest", "frames.csv")["t_s"]
+    tracks = TrackTable.from_npz(run.read_npz("track", "tracks.npz"), len(frames_t))
+    keyframes = select_keyframes(tracks, len(frames_t), cfg)
+    if len(keyframes) < 3:
+        raise InputError(
+            run.scene().video, f"no parallax: the tracks never moved {cfg.keyframe_parallax_px} px (only {len(keyframes)} keyframe(s)); the camera did not move"
+        )
+    out = run.dir(STAGE)
+    db_path = out / "database.db"
+    camera = colmap_camera(camera_file)
+    start = time.perf_counter()
+    if cfg.matcher == "klt":
+        image_dir = out / "mapper" / "no_images"  # KLT keypoints need no images; COLMAP wants a folder
+        image_dir.mkdir(parents=True)
+        write_klt_matches(db_path, camera, tracks, keyframes, cfg)
+    else:
+        image_dir = out / "images"
+        write_sift_matches(db_path, image_dir, camera, run.scene().video, keyframes, cfg)
+    matching_s = time.perf_counter() - start
+    start = time.perf_counter()
+    found = map_database(db_path, image_dir, out / "mapper", cfg, camera_file["calibrated"])
+    models = sorted(found.values(), key=lambda r: r.num_reg_images(), reverse=True)
+    if not camera_file["calibrated"]:
+        for rec in models:
+            refine_intrinsics(rec)
+    mapping_s = time.perf_counter() - start
+    shutil.rmtree(out / "mapper", ignore_errors=True)
+    for model_id, rec in enumerate(models):
+        (out / "model" / str(model_id)).mkdir(parents=True, exist_ok=True)
+        rec.write(str(out / "model" / str(model_id)))
+    frame_of = {image_name(k): k for k in keyframes}
+    run.write_table(STAGE, "poses.csv", pose_rows(models, frame_of, frames_t))
+    ratio, verified = inlier_ratio(db_path)
+    registered = models[0].num_reg_images() if models else 0
+    return SfmResult(
+        mapper=cfg.mapper,
+        matcher=cfg.matcher,
+        frames=len(frames_t),
+        keyframes=len(keyframes),
+        registered=registered,
+        registered_fraction=registered / len(keyframes),
+        models=[r.num_reg_images() for r in models],
+        points3d=sum(r.num_points3D() for r in models),
+        mean_reprojection_error_px=float(models[0].compute_mean_reprojection_error()) if models else float("nan"),
+        inlier_ratio=ratio,
+        verified_pairs=verified,
+        matching_s=matching_s,
+        mapping_s=mapping_s,
+        seconds_per_keyframe=(matching_s + mapping_s) / len(keyframes),
+        camera_refined=not camera_file["calibrated"],
+    )
+
+
+@dataclass
+class PoseErrors:
+    """SfM keyframe poses against ground truth, after a similarity alignment."""
+
+    keyframes: int
+    centre_rms_m: float
+    centre_rms_fraction_of_path: float
+    rotation_rms_deg: float
+    scale: float
+
+
+def pose_errors(poses: dict[str, np.ndarray], world_from_cam_true: np.ndarray, model: int = 0) -> PoseErrors:
+    """Camera-centre and rotation errors of one model's poses against true world_from_cam poses.
+
+    Centres are aligned by a similarity (Umeyama); the rotation error is measured after the
+    best global rotation between estimated and true orientations (their chordal mean), because
+    a near-straight path leaves the centre alignment's roll about the path poorly determined.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from stages.geometry import invert, pose_from_quaternion, umeyama
+
+    keep = poses["model"] == model
+    frames = poses["frame"][keep].astype(int)
+    quat = np.column_stack([poses[k][keep] for k in ("qw", "qx", "qy", "qz")])
+    world_from_cam = invert(pose_from_quaternion(quat, np.column_stack([poses[k][keep] for k in ("tx", "ty", "tz")])))
+    true = world_from_cam_true[frames]
+    scale, rotation, translation = umeyama(world_from_cam[:, :3, 3], true[:, :3, 3])
+    centres = scale * world_from_cam[:, :3, 3] @ rotation.T + translation
+    centre_rms = float(np.sqrt(np.mean(np.sum((centres - true[:, :3, 3]) ** 2, axis=1))))
+    offsets = Rotation.from_matrix(true[:, :3, :3] @ np.swapaxes(world_from_cam[:, :3, :3], 1, 2))
+    residual = offsets.mean().inv() * offsets
+    path_m = float(np.sum(np.linalg.norm(np.diff(true[:, :3, 3], axis=0), axis=1)))
+    return PoseErrors(
+        keyframes=len(frames),
+        centre_rms_m=centre_rms,
+        centre_rms_fraction_of_path=centre_rms / path_m,
+        rotation_rms_deg=float(np.degrees(np.sqrt(np.mean(residual.magnitude() ** 2)))),
+        scale=scale,
+    )

@@ -1,0 +1,65 @@
+"""The sfm stage on tracks projected from known geometry: keyframing, registration, accuracy."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sfm_synthetic import make_sfm_run
+from stages import sfm
+from stages.errors import InputError
+
+
+def run_sfm(run, **overrides):
+    with run.writing("sfm"):
+        return sfm.run(run, sfm.SfmConfig(**overrides))
+
+
+def errors(run, truth):
+    return sfm.pose_errors(run.read_table("sfm", "poses.csv"), truth)
+
+
+@pytest.mark.parametrize("mapper", ["incremental", "global"])
+def test_every_keyframe_registers_and_the_path_is_recovered(tmp_path, mapper):
+    run, truth = make_sfm_run(tmp_path)
+    result = run_sfm(run, mapper=mapper)
+    assert result.registered_fraction == 1.0
+    error = errors(run, truth)
+    assert error.centre_rms_fraction_of_path < 0.005
+    assert error.rotation_rms_deg < 0.5
+    assert (tmp_path / "sfm" / "model" / "0" / "images.bin").is_file()
+
+
+def test_a_standstill_adds_no_keyframes_and_is_not_a_failure(tmp_path):
+    run, truth = make_sfm_run(tmp_path, frames=120, stop=(40, 80))
+    result = run_sfm(run)
+    frames = run.read_table("sfm", "poses.csv")["frame"]
+    assert not np.any((frames > 41) & (frames < 80))
+    assert result.registered_fraction == 1.0
+
+
+def test_a_car_moving_with_the_camera_is_rejected_as_outliers(tmp_path):
+    run, truth = make_sfm_run(tmp_path, moving_car=True)
+    result = run_sfm(run)
+    assert result.registered_fraction == 1.0
+    assert result.inlier_ratio < 0.98
+    error = errors(run, truth)
+    assert error.centre_rms_fraction_of_path < 0.005 and error.rotation_rms_deg < 0.5
+
+
+def test_an_unknown_camera_is_recovered_from_a_field_of_view_guess(tmp_path):
+    run, truth = make_sfm_run(tmp_path, calibrated=False)
+    result = run_sfm(run)
+    assert result.camera_refined and result.registered_fraction == 1.0
+    import pycolmap
+
+    focal = pycolmap.Reconstruction(str(tmp_path / "sfm" / "model" / "0")).cameras[1].params[0]
+    # The guess was 15% off; forward motion constrains focal length only weakly.
+    assert focal == pytest.approx(400.0, rel=0.05)
+    assert errors(run, truth).rotation_rms_deg < 0.5
+
+
+def test_a_camera_that_never_moves_is_an_error(tmp_path):
+    run, _ = make_sfm_run(tmp_path, frames=60, stop=(0, 60))
+    with pytest.raises(InputError, match="no parallax"):
+        run_sfm(run)
+    assert not (tmp_path / "sfm").exists()
