@@ -35,6 +35,8 @@ BUMPER_STIFFNESS_N_M = 2e5
 BUMPER_DAMPING_NS_M = 5e3
 BUMPER_MASS_KG = 5.0
 SUSPENSION_TRAVEL_M = 0.15
+BRAKE_SOLREF_S = 0.004
+"""Brake (dry friction) constraint time constant: the stiffest a 2 ms step allows, against creep."""
 TYRE_SOLREF_S = 0.008
 """Tyre contact time constant: 0.4 of MuJoCo's default, so a loaded tyre sinks ~0.5 mm, not ~3 mm."""
 
@@ -82,7 +84,8 @@ def _wheel_mjcf(name: str, corner: str, p: VehiclePreset) -> str:
         {steer}
         <body name="{name}{corner}_wheel">
           <inertial pos="0 0 0" mass="{m_w:.6g}" diaginertia="{_f(m_w * r * r / 4, m_w * r * r / 2, m_w * r * r / 4)}"/>
-          <joint name="{name}{corner}_spin" type="hinge" axis="0 1 0" frictionloss="{rolling_resistance_nm(p):.6g}"/>
+          <joint name="{name}{corner}_spin" type="hinge" axis="0 1 0" frictionloss="{rolling_resistance_nm(p):.6g}"
+                 solreffriction="{BRAKE_SOLREF_S:.6g} 1" solimpfriction="0.99 0.999 0.001"/>
           <geom name="{name}{corner}_tyre" type="sphere" size="{r:.6g}" contype="{TYRE_BITS}" conaffinity="{GROUND_BITS}"
                 friction="{p.tyre_friction:.6g} 0.005 0.0001" condim="3" solref="{TYRE_SOLREF_S:.6g} 1" rgba="0 0 0 0" group="3"/>
           <geom type="cylinder" size="{_f(r, 0.11)}" euler="1.5708 0 0" contype="0" conaffinity="0" material="tyre"/>
@@ -154,12 +157,14 @@ def world_mjcf(vehicles: list[tuple[str, VehiclePreset, tuple[float, float, floa
     """A complete MJCF world: options, the ground, and each ``(name, preset, pos, yaw)`` vehicle.
 
     implicitfast + Newton was 1.4-2.6x faster than Euler + PGS for this model; above ~5 ms the
-    contact time constant (clamped to 2 timesteps) lets tyres sink several millimetres.
+    contact time constant (clamped to 2 timesteps) lets tyres sink several millimetres. Elliptic
+    friction cones with impratio 10 stiffen the tyres' grip against creep: a braked sedan on a 10 %
+    slope creeps 2 mm/s instead of 80 mm/s.
     """
     parts = [vehicle_mjcf(*v) for v in vehicles]
     return f"""<mujoco model="reenact">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep_s:.6g}" integrator="implicitfast" solver="Newton"/>
+  <option timestep="{timestep_s:.6g}" integrator="implicitfast" solver="Newton" cone="elliptic" impratio="10"/>
   <visual><global offwidth="1280" offheight="720"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" width="512" height="512" rgb1="0.32 0.32 0.34" rgb2="0.36 0.36 0.38"/>
