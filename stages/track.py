@@ -7,8 +7,7 @@ camera file or found as the bottom band whose features do not move while the car
 
 OpenCV's Python binding cannot take the pyramids of ``buildOpticalFlowPyramid`` as input
 (opencv/opencv#4777), so each call builds its own (0.35 ms at 640x360, against several ms of
-LK iterations). The backward pass starts from the forward start point (initial flow), so a
-consistent track converges in a couple of iterations.
+LK iterations).
 Writes ``track/tracks.npz`` (track_id, frame, x, y) and ``track/flow.csv``.
 """
 from __future__ import annotations
@@ -101,9 +100,7 @@ class KltTracker:
     def _track(self, previous: np.ndarray, gray: np.ndarray) -> float:
         start = self.points.reshape(-1, 1, 2)
         forward, ok_f, _ = cv2.calcOpticalFlowPyrLK(previous, gray, start, None, **self.lk)
-        back, ok_b, _ = cv2.calcOpticalFlowPyrLK(
-            gray, previous, forward, start.copy(), flags=cv2.OPTFLOW_USE_INITIAL_FLOW, **self.lk
-        )
+        back, ok_b, _ = cv2.calcOpticalFlowPyrLK(gray, previous, forward, None, **self.lk)
         forward, back = forward.reshape(-1, 2), back.reshape(-1, 2)
         ok_f = ok_f.ravel().astype(bool)
         consistent = ok_b.ravel().astype(bool) & (np.linalg.norm(back - self.points, axis=1) < self.cfg.fb_threshold_px)
@@ -160,16 +157,15 @@ def detect_hood_rows(
     still = step_px[moving] < cfg.hood_still_px
     band_px = 8
     bands = height // band_px
-    band = np.minimum((y[moving] / band_px).astype(int), bands - 1)
-    total = np.bincount(band, minlength=bands)
-    still_count = np.bincount(band, weights=still, minlength=bands)
-    still_fraction = np.where(total >= 5, still_count / np.maximum(total, 1), 0.0)
-    rows = 0
-    for b in range(bands - 1, -1, -1):  # contiguous from the bottom edge up
-        if still_fraction[b] < 0.5:
-            break
-        rows = height - b * band_px
-    return rows
+    band_from_bottom = np.minimum(((height - 1 - y[moving]) / band_px).astype(int), bands - 1)
+    total = np.bincount(band_from_bottom, minlength=bands)
+    still_count = np.bincount(band_from_bottom, weights=still, minlength=bands)
+    still_band = (total >= 5) & (still_count >= 0.5 * total)
+    hood_bands = int(np.argmin(still_band)) if not still_band.all() else bands  # contiguous from the bottom
+    if hood_bands == 0:
+        return 0
+    # Corners within half a window of the hood's edge see hood pixels in their window too.
+    return hood_bands * band_px + cfg.window_px // 2
 
 
 def observation_steps(track_id: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
