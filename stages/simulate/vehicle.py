@@ -159,12 +159,12 @@ def world_mjcf(vehicles: list[tuple[str, VehiclePreset, tuple[float, float, floa
     implicitfast + Newton was 1.4-2.6x faster than Euler + PGS for this model; above ~5 ms the
     contact time constant (clamped to 2 timesteps) lets tyres sink several millimetres. Elliptic
     friction cones with impratio 10 stiffen the tyres' grip against creep: a braked sedan on a 10 %
-    slope creeps 2 mm/s instead of 80 mm/s.
+    slope creeps 2 mm/s instead of 80 mm/s. The sparse Jacobian stepped this car ~10 % faster.
     """
     parts = [vehicle_mjcf(*v) for v in vehicles]
     return f"""<mujoco model="reenact">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{timestep_s:.6g}" integrator="implicitfast" solver="Newton" cone="elliptic" impratio="10"/>
+  <option timestep="{timestep_s:.6g}" integrator="implicitfast" solver="Newton" jacobian="sparse" cone="elliptic" impratio="10"/>
   <visual><global offwidth="1280" offheight="720"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" width="512" height="512" rgb1="0.32 0.32 0.34" rgb2="0.36 0.36 0.38"/>
