@@ -7,10 +7,11 @@ look-ahead ahead and P_c the car, measured along the reference's heading (on tra
 off track it still tells a car that slid out whether it is behind). Terms beyond the paper's, each
 needed to be at the right place at the right time rather than only on the path:
 
-* damping: the distance the car's own speed covers in the look-ahead is subtracted from
-  ``P_t - P_c`` (without it an on-time car would be pushed by ``k * v * T``), plus a damping
-  term on the time-synchronised speed error; together ``k * (e + T * (v_ref - v)) + c * (v_ref - v)``,
-  a PD on the along-track error ``e``;
+* damping: the distance the car covers in the look-ahead ``T`` at its own speed (and the
+  reference's acceleration) is subtracted from ``P_t - P_c`` (without it an on-time car would be
+  pushed by ``k * v * T``; without the acceleration it would lag ``a * T^2 / 2`` when braking),
+  plus a damping term on the time-synchronised speed error; together
+  ``k * (e + T * (v_ref - v)) + c * (v_ref - v)``, a PD on the along-track error ``e``;
 * feed-forward: the force that follows the reference's own acceleration, rolling resistance and
   slope with no error (:func:`actuation.feedforward_force_n`), so feedback only corrects;
 * timing: an integral of the along-track error ``e`` (clamped against wind-up), which removes the
@@ -92,6 +93,7 @@ class PDServo:
         self.target_x, self.target_y = ref.x[ahead].tolist(), ref.y[ahead].tolist()
         self.front_tx, self.front_ty = front_tx.tolist(), front_ty.tolist()
         self.chord_bias = wrap_angle(chord - ref.front_heading).tolist()
+        self.accel_travel_m = (ref.accel * lookahead_s**2 / 2).tolist()
         self.feedforward = feedforward_force_n(ref, p).tolist()
         self.hold = standstill(ref, lookahead_s).tolist()
         self.actuation = Actuation(p, ref.dt_s)
@@ -103,7 +105,7 @@ class PDServo:
         g = self.g
         c, sn = self.ref_cos[k], self.ref_sin[k]
         to_target = (self.target_x[k] - s.x) * c + (self.target_y[k] - s.y) * sn
-        e_look = to_target - s.speed * self.lookahead_s
+        e_look = to_target - s.speed * self.lookahead_s - self.accel_travel_m[k]
         e_now = along_track_error_m(self.ref_x[k], self.ref_y[k], c, sn, s)
         limit = g.timing_limit_m_s
         self.timing_integral_m_s = min(max(self.timing_integral_m_s + e_now * self.dt_s, -limit), limit)
