@@ -16,6 +16,8 @@ DRIVES = {
     "20 m radius at 10 m/s": lambda: synthetic.circle(20.0, 10.0, 6.0),
     "S-curve 15 m radius at 8 m/s": lambda: synthetic.s_curve(15.0, 8.0, 10.0),
     "stop and go": lambda: synthetic.stop_and_go(),
+    "coast-down": lambda: synthetic.coast_down(15.0, 8.0, 0.3),
+    "40 s city drive": lambda: synthetic.city_drive(),
 }
 
 

@@ -41,6 +41,7 @@ def synthetic_drives() -> dict[str, Trajectory]:
         "s_curve_15m_8mps": synthetic.s_curve(15.0, 8.0, 12.0),
         "s_curve_60m_15mps": synthetic.s_curve(60.0, 15.0, 12.0),
         "stop_and_go": synthetic.stop_and_go(),
+        "city_drive_40s": synthetic.city_drive(),
         "straight_30mps": synthetic.straight(30.0, 10.0),
     }
 

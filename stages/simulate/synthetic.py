@@ -73,3 +73,23 @@ def hairpin(radius_m: float, speed_m_s: float, straight_back_s: float = 2.0) -> 
     t = _clock(2.0 + turn_s + straight_back_s)
     on_turn = (t >= 2.0) & (t <= 2.0 + turn_s)
     return drive(t, np.full_like(t, speed_m_s), np.where(on_turn, 1 / radius_m, 0.0))
+
+
+def city_drive() -> Trajectory:
+    """40 s of town driving: pull away, a 30 m bend, a stop, a 10 m corner, a 20 m S-bend.
+
+    Speeds up to 12 m/s, accelerations under 3 m/s^2, lateral under 4 m/s^2, smooth ramps.
+    """
+    t = _clock(40.0)
+    speed = (
+        12.0 * smooth_step(t, 0.0, 6.0)  # pull away from rest
+        - 12.0 * smooth_step(t, 12.0, 18.0)  # brake to a stop
+        + 5.0 * smooth_step(t, 21.0, 24.0)  # stand 3 s, pull away slowly into the corner
+        + 5.0 * smooth_step(t, 30.0, 33.0)
+    )
+    curvature = (
+        (smooth_step(t, 6.0, 7.5) - smooth_step(t, 10.0, 11.5)) / 30.0  # left bend, 30 m
+        - (smooth_step(t, 24.0, 25.0) - smooth_step(t, 27.0, 28.0)) / 10.0  # right corner, 10 m
+        + (smooth_step(t, 33.0, 34.0) - 2 * smooth_step(t, 35.0, 36.0) + smooth_step(t, 37.0, 38.0)) / 20.0
+    )
+    return drive(t, speed, curvature)
