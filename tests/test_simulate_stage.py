@@ -75,3 +75,29 @@ def test_a_missing_fused_trajectory_is_an_input_error(tmp_path):
 def test_unknown_config_fields_are_rejected():
     with pytest.raises(Exception, match="look_ahead"):
         SimulateConfig(look_ahead=3)
+
+
+def test_a_gpx_track_is_driven_in_the_runs_enu_frame(tmp_path):
+    from stages.geodesy import EnuFrame
+
+    frame = EnuFrame(47.3769, 8.5417, 408.0)
+    traj = synthetic.circle(40.0, 8.0, 6.0)
+    keep = slice(None, None, 15)  # a fix every 0.5 s, as a phone logs it
+    lat, lon, alt = frame.to_geodetic(traj.x[keep], traj.y[keep], np.zeros_like(traj.x[keep]))
+    points = "".join(
+        f'<trkpt lat="{la:.9f}" lon="{lo:.9f}"><ele>{al:.3f}</ele><time>2026-05-14T09:30:{t:06.3f}Z</time></trkpt>'
+        for la, lo, al, t in zip(lat, lon, alt, traj.t_s[keep])
+    )
+    gpx = tmp_path / "drive.gpx"
+    gpx.write_text(
+        '<?xml version="1.0"?><gpx version="1.1" creator="test" xmlns="http://www.topografix.com/GPX/1/1">'
+        f"<trk><trkseg>{points}</trkseg></trk></gpx>"
+    )
+    run = Run(tmp_path / "run")
+    run.write_json("ingest", "origin.json", {"lat": frame.lat, "lon": frame.lon, "alt": frame.alt})
+    with run.writing("simulate"):
+        result = simulate(run, SimulateConfig(trajectory=gpx))
+    table = read_table(run.path("simulate", "trajectories.csv"))
+    end = np.hypot(table["x"][-1] - traj.x[keep][-1], table["y"][-1] - traj.y[keep][-1])
+    assert end < 0.1
+    assert result.rms_error_m < 0.05 and result.source.endswith("drive.gpx")

@@ -54,8 +54,9 @@ def demands(traj: Trajectory, p: VehiclePreset) -> dict[str, tuple[np.ndarray, f
     yaw_rate = np.gradient(traj.yaw, t)
     curvature = np.where(moving, np.abs(yaw_rate) / np.maximum(speed, MIN_SPEED_M_S), 0.0)
     # the force the car must produce along the road, as an acceleration: inertia, rolling, slope
-    slope = np.gradient(traj.z, t) / np.maximum(np.hypot(np.hypot(np.gradient(traj.x, t), np.gradient(traj.y, t)), 1e-6), 1e-6)
-    along = np.gradient(speed, t) + GRAVITY_M_S2 * (p.rolling_resistance * moving + np.where(moving, slope, 0.0))
+    ground_speed = np.hypot(np.gradient(traj.x, t), np.gradient(traj.y, t))
+    slope = np.where(moving, np.gradient(traj.z, t) / np.maximum(ground_speed, MIN_SPEED_M_S), 0.0)
+    along = np.gradient(speed, t) + GRAVITY_M_S2 * (p.rolling_resistance * moving + slope)
     limits = _limits(p)
     return {
         "lateral_grip": (np.abs(speed * yaw_rate) * moving, USABLE_GRIP * p.tyre_friction * GRAVITY_M_S2, "m/s^2"),

@@ -18,8 +18,8 @@ from stages.simulate.leadin import LeadIn, with_lead_in
 from stages.simulate.metrics import TrackingErrors, tracking_errors
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference, build_reference
-from stages.simulate.servo import PDServo
-from stages.simulate.stanley import Stanley
+from stages.simulate.servo import PDServo, ServoGains
+from stages.simulate.stanley import Stanley, StanleyGains
 from stages.simulate.vehicle import Vehicle, compile_world, ground_geom_id, world_mjcf
 from stages.trajectory import Trajectory
 
@@ -67,11 +67,14 @@ class SimulationOutput:
         return self.simulated_s / self.wall_time_s
 
 
-def make_controller(name: Controller, ref: Reference, preset: VehiclePreset, lookahead_s: float):
+def make_controller(
+    name: Controller, ref: Reference, preset: VehiclePreset, lookahead_s: float, gains: ServoGains | StanleyGains | None
+):
+    """The named controller on ``ref``, with its default gains unless ``gains`` are given."""
     if name == "pd_servo":
-        return PDServo(ref, preset, lookahead_s)
+        return PDServo(ref, preset, lookahead_s, gains or ServoGains())
     if name == "stanley":
-        return Stanley(ref, preset, lookahead_s)
+        return Stanley(ref, preset, lookahead_s, gains or StanleyGains())
     raise ValueError(f"unknown controller '{name}'")
 
 
@@ -96,6 +99,7 @@ def simulate_vehicle(
     timestep_s: float = DEFAULT_TIMESTEP_S,
     control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
     lead: LeadIn = LeadIn(),
+    gains: ServoGains | StanleyGains | None = None,
     name: str = "ego/",
 ) -> SimulationOutput:
     """Drive ``preset`` along ``traj`` (after a lead-in) and measure how well it followed."""
@@ -110,7 +114,7 @@ def simulate_vehicle(
     model, data = compile_world(xml)
     vehicle = Vehicle(model, name, preset)
     _settle(model, data, vehicle, ref, min(lead.initial_speed_m_s, float(traj.speed[0])))
-    ctl = make_controller(controller, ref, preset, lookahead_s)
+    ctl = make_controller(controller, ref, preset, lookahead_s, gains)
     ground_id = ground_geom_id(model)
     n = ref.n_input
     log = np.full((n, 9), np.nan)
@@ -129,13 +133,15 @@ def simulate_vehicle(
         )  # fmt: skip
     log = log[:n]
     on_input = slice(input_start, n)
+    t_sim = ref.t_s[:n]
+    timed = traj.t_s <= t_sim[-1]  # the input's own samples are the yardstick, not the resampling
     errors = tracking_errors(
-        ref.t_s[on_input], log[on_input, 0], log[on_input, 1],
-        ref.x[on_input], ref.y[on_input], ref.yaw[on_input], ref.speed[on_input],
+        traj.t_s[timed], np.interp(traj.t_s[timed], t_sim, log[:, 0]), np.interp(traj.t_s[timed], t_sim, log[:, 1]),
+        traj.x[timed], traj.y[timed], traj.yaw[timed], traj.speed[timed],
     )  # fmt: skip
     lateral = np.abs(log[on_input, 4] * log[on_input, 5])
     return SimulationOutput(
-        t_s=ref.t_s[:n], x=log[:, 0], y=log[:, 1], z=log[:, 2], yaw=np.unwrap(log[:, 3]), speed=log[:, 4],
+        t_s=t_sim, x=log[:, 0], y=log[:, 1], z=log[:, 2], yaw=np.unwrap(log[:, 3]), speed=log[:, 4],
         steer_rad=log[:, 6], torque_nm=log[:, 7], input_start=input_start, errors=errors,
         penetration_m=log[:, 8], max_penetration_m=float(log[:, 8].max(initial=0.0)), max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
         infeasible=find_infeasible(traj, preset), diverged=diverged,

@@ -21,6 +21,8 @@ from stages.errors import InputError
 from stages.geodesy import EnuFrame
 from stages.simulate.leadin import LeadIn
 from stages.simulate.presets import VehiclePreset, vehicle_preset
+from stages.simulate.servo import ServoGains
+from stages.simulate.stanley import StanleyGains
 from stages.simulate.simulation import (
     DEFAULT_CONTROL_RATE_HZ,
     DEFAULT_LOOKAHEAD_S,
@@ -51,6 +53,10 @@ class SimulateConfig:
     """A trajectory file to drive instead of fuse/trajectory.csv (CSV or GPX)."""
     lead_in: LeadIn = field(default_factory=LeadIn)
     """The hypothetical trajectory from rest onto the input's start (paper fig. 4)."""
+    servo: ServoGains = field(default_factory=ServoGains)
+    """Gains of the PD servo."""
+    stanley: StanleyGains = field(default_factory=StanleyGains)
+    """Gains of the Stanley baseline."""
 
 
 @dataclass
@@ -123,6 +129,7 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
     out = simulate_vehicle(
         traj, preset, cfg.controller, lookahead_s=lookahead_s, timestep_s=cfg.timestep_s,
         control_rate_hz=cfg.control_rate_hz, lead=cfg.lead_in,
+        gains=cfg.servo if cfg.controller == "pd_servo" else cfg.stanley,
     )  # fmt: skip
     with atomic_path(run.path(STAGE, "scene.xml")) as tmp:
         tmp.write_text(out.mjcf)

@@ -25,6 +25,8 @@ from stages.simulate.vehicle import VehicleState
 
 @stage_config
 class StanleyGains:
+    """Gains of the Stanley baseline (speed-loop gains per unit mass)."""
+
     cross_track_gain: float = 8.0
     """k: 1/s, how fast the front axle closes its cross-track error."""
     soft_speed_m_s: float = 1.0
