@@ -1,0 +1,40 @@
+"""Fuse's map exports: GeoJSON (RFC 7946, lon/lat) and GPX 1.1 of the fused trajectory."""
+from __future__ import annotations
+
+import gpxpy
+import gpxpy.gpx
+import numpy as np
+
+from stages.artifacts import atomic_path, write_json
+from stages.geodesy import EnuFrame
+
+
+def geojson(lat: np.ndarray, lon: np.ndarray, alt: np.ndarray, t_s: np.ndarray, properties: dict) -> dict:
+    """One LineString feature; per-vertex video times in the properties (GeoJSON has no time axis)."""
+    return {
+        "type": "FeatureCollection",
+        "features": [{
+            "type": "Feature",
+            "geometry": {"type": "LineString", "coordinates": np.column_stack([lon, lat, alt]).round(9).tolist()},
+            "properties": {**properties, "t_s": np.round(t_s, 4).tolist()},
+        }],
+    }  # fmt: skip
+
+
+def gpx_text(lat: np.ndarray, lon: np.ndarray, alt: np.ndarray, name: str) -> str:
+    gpx = gpxpy.gpx.GPX()
+    gpx.creator = "reenact fuse"
+    track = gpxpy.gpx.GPXTrack(name=name)
+    segment = gpxpy.gpx.GPXTrackSegment()
+    segment.points = [gpxpy.gpx.GPXTrackPoint(float(a), float(o), elevation=float(h)) for a, o, h in zip(lat, lon, alt)]
+    track.segments.append(segment)
+    gpx.tracks.append(track)
+    return gpx.to_xml(version="1.1")
+
+
+def write_maps(folder, origin: EnuFrame, table: dict, properties: dict) -> None:
+    """trajectory.geojson and trajectory.gpx beside trajectory.csv, through the run's ENU origin."""
+    lat, lon, alt = origin.to_geodetic(table["x"], table["y"], table["z"])
+    write_json(folder / "trajectory.geojson", geojson(lat, lon, alt, table["t_s"], properties))
+    with atomic_path(folder / "trajectory.gpx") as tmp:
+        tmp.write_text(gpx_text(lat, lon, alt, f"reenact fused trajectory ({properties['mode']})"))

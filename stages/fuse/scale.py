@@ -1,0 +1,211 @@
+"""Metric scale for monocular SfM: local scale from the camera height over the road plane, then
+a robust gravity-aware similarity (Sim3 with yaw only, after levelling) onto the GPS antenna fixes.
+
+Monocular SfM knows shape, not size, and its scale drifts along the clip. The road under the
+camera gives the size locally: the optical centre is a known height above the road (camera
+mount), so a plane fitted to reconstructed points below the camera gives metres per model unit
+at every keyframe. GPS then fixes position, heading and any remaining average scale error.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.ndimage import median_filter
+
+from stages import geometry
+from stages.errors import InputError
+from stages.fuse.inputs import Gps, Rig, SfmModel
+
+MAD_TO_SIGMA = 1.4826  # sigma of a normal distribution per median absolute deviation
+
+
+@dataclass(frozen=True)
+class RoadView:
+    """Which points count as road: a cone ahead of and below the camera, in vehicle axes."""
+
+    min_depression_deg: float
+    max_depression_deg: float
+    max_lateral_ratio: float
+    min_points: int
+    max_tilt_deg: float
+
+
+@dataclass(frozen=True)
+class LocalScale:
+    """Metres per model unit at each keyframe (smoothed), with its relative standard error."""
+
+    scale: np.ndarray
+    rel_sigma: np.ndarray
+    measured: np.ndarray
+    """Keyframes with a usable road plane."""
+
+    @property
+    def drift(self) -> float:
+        """(max - min) / median of the smoothed scale over the model: how far monocular scale wandered."""
+        return float(np.ptp(self.scale) / np.median(self.scale))
+
+
+def robust_plane(points: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, float, int]:
+    """Plane n.p + d = 0 by total least squares (SVD), re-fitted on points within 3 sigma (MAD)."""
+    keep = np.ones(len(points), bool)
+    for _ in range(iterations):
+        centroid = points[keep].mean(axis=0)
+        normal = np.linalg.svd(points[keep] - centroid)[2][2]
+        dist = (points - centroid) @ normal
+        spread = MAD_TO_SIGMA * np.median(np.abs(dist[keep])) + 1e-12
+        keep = np.abs(dist) < 3 * spread
+    return normal, float(-normal @ centroid), int(keep.sum())
+
+
+def road_height(points_cam: np.ndarray, vehicle_from_cam_rot: np.ndarray, view: RoadView) -> float:
+    """Distance (model units) from the optical centre to the road plane under it, NaN if unsure.
+
+    ``points_cam`` are model points in this camera's frame. Scale-free selection: direction from
+    the camera between the depression limits below the vehicle's horizon, within a lateral cone.
+    """
+    p_v = points_cam @ vehicle_from_cam_rot.T  # the points in vehicle axes (rotation only)
+    ahead = p_v[:, 0] > 0
+    depression = np.degrees(np.arctan2(-p_v[:, 2], p_v[:, 0]))
+    road = ahead & (depression > view.min_depression_deg) & (depression < view.max_depression_deg)
+    road &= np.abs(p_v[:, 1]) < view.max_lateral_ratio * p_v[:, 0]
+    if road.sum() < view.min_points:
+        return np.nan
+    normal, d, inliers = robust_plane(p_v[road])
+    tilt_deg = np.degrees(np.arccos(min(1.0, abs(normal[2]))))
+    if inliers < view.min_points or tilt_deg > view.max_tilt_deg:
+        return np.nan
+    return abs(d)
+
+
+def local_scale(model: SfmModel, rig: Rig, view: RoadView, window_s: float, fallback_rel_sigma: float) -> LocalScale | None:
+    """Per-keyframe metres per unit = camera height / road height, median-smoothed over ``window_s``.
+
+    Its relative standard error is the MAD scatter of log-scale about the smoothed curve divided
+    by the square root of the keyframes in a window. None when too few keyframes see the road.
+    """
+    cam_from_world = geometry.invert(model.world_from_cam)
+    heights = np.array([
+        road_height(geometry.transform_points(cam_from_world[k][None], model.points), rig.vehicle_from_cam[:3, :3], view)
+        for k in range(len(model.t_s))
+    ])
+    measured = np.isfinite(heights)
+    if measured.sum() < max(3, 0.3 * len(heights)):
+        return None
+    log_s = np.log(rig.camera_height_m / heights)
+    log_s = np.interp(model.t_s, model.t_s[measured], log_s[measured])
+    per_window = max(1, int(round(window_s / np.median(np.diff(model.t_s)))))
+    smooth = median_filter(log_s, size=per_window | 1, mode="nearest")
+    scatter = MAD_TO_SIGMA * np.median(np.abs((log_s - smooth)[measured]))
+    rel_sigma = np.full(len(heights), max(scatter / np.sqrt(per_window), 1e-3))
+    rel_sigma[~measured] = fallback_rel_sigma
+    return LocalScale(np.exp(smooth), rel_sigma, measured)
+
+
+def rough_scale(model: SfmModel, gps: Gps) -> float:
+    """Metres per unit from median moving speeds (Doppler), or net displacements: offset-insensitive."""
+    centres = model.world_from_cam[:, :3, 3]
+    speed_units = np.linalg.norm(np.diff(centres, axis=0), axis=1) / np.diff(model.t_s)
+    moving = np.isfinite(gps.speed_m_s) & (gps.speed_m_s > 1.0)
+    if moving.sum() >= 3 and np.median(speed_units) > 0:
+        return float(np.median(gps.speed_m_s[moving]) / np.median(speed_units[speed_units > 0.2 * np.median(speed_units)]))
+    return float(np.linalg.norm(gps.enu_m[-1] - gps.enu_m[0]) / max(np.linalg.norm(centres[-1] - centres[0]), 1e-9))
+
+
+def rescale(model: SfmModel, step_scale: np.ndarray) -> np.ndarray:
+    """World-from-camera poses with each keyframe step's translation multiplied by its scale.
+
+    c'_0 = s_0 c_0, c'_k+1 = c'_k + s_(k+1/2) (c_k+1 - c_k): the local scale is applied to the
+    motion, so drift is undone along the track (a single global scale cannot do that).
+    """
+    centres = model.world_from_cam[:, :3, 3]
+    mid = 0.5 * (step_scale[1:] + step_scale[:-1])
+    steps = np.diff(centres, axis=0) * mid[:, None]
+    out = model.world_from_cam.copy()
+    out[:, :3, 3] = step_scale[0] * centres[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
+    return out
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """ENU poses of a model's keyframes after levelling and the robust 4-DoF similarity to GPS."""
+
+    world_from_cam: np.ndarray
+    t_key_s: np.ndarray
+    scale: float
+    """Similarity scale applied on top of the input poses (1 if they were already metric)."""
+    gps_used: np.ndarray
+    """Indices of the GPS fixes inside the model's time span."""
+    inlier: np.ndarray
+    residual_m: np.ndarray
+    """Horizontal antenna residual at each used fix."""
+
+
+def antenna_positions(world_from_cam: np.ndarray, t_key_s: np.ndarray, t_s: np.ndarray, rig: Rig) -> np.ndarray:
+    """Antenna positions at ``t_s`` from keyframe camera poses (exact SE(3) interpolation)."""
+    world_from_vehicle = geometry.interpolate_poses(t_key_s, world_from_cam, t_s) @ geometry.invert(rig.vehicle_from_cam)
+    return geometry.transform_points(world_from_vehicle, rig.antenna_m)
+
+
+def huber_weights(r_normalised: np.ndarray, k: float) -> np.ndarray:
+    """IRLS weights of the Huber loss: 1 inside k, k/|r| outside."""
+    a = np.abs(r_normalised)
+    return np.where(a <= k, 1.0, k / np.maximum(a, 1e-12))
+
+
+def apply_similarity(world_from_cam: np.ndarray, s: float, rot: np.ndarray, t: np.ndarray) -> np.ndarray:
+    out = world_from_cam.copy()
+    out[:, :3, :3] = rot @ world_from_cam[:, :3, :3]
+    out[:, :3, 3] = s * world_from_cam[:, :3, 3] @ rot.T + t
+    return out
+
+
+def align_to_gps(
+    world_from_cam: np.ndarray, t_key_s: np.ndarray, gps: Gps, sigma_h_m: np.ndarray, rig: Rig, huber_k: float, gate: float
+) -> Alignment:
+    """Level the model (mean vehicle up -> +z), then fit yaw, scale and translation to the fixes by
+    Huber IRLS (sigma from HDOP); fixes beyond ``gate`` sigma end as outliers and get zero weight.
+
+    The antenna lever arm is rotated with each pose, and re-applied after the scale is known.
+    """
+    used = np.flatnonzero((gps.t_s >= t_key_s[0]) & (gps.t_s <= t_key_s[-1]))
+    if len(used) < 3:
+        raise ValueError("fewer than three GPS fixes overlap the model")
+    up = (world_from_cam[:, :3, :3] @ rig.vehicle_from_cam[:3, :3].T)[:, :, 2].mean(axis=0)
+    poses = apply_similarity(world_from_cam, 1.0, geometry.level_rotation(up), np.zeros(3))
+    dst, sigma = gps.enu_m[used], sigma_h_m[used]
+    weights, total_scale = 1.0 / sigma**2, 1.0
+    for _ in range(12):
+        src = antenna_positions(poses, t_key_s, gps.t_s[used], rig)
+        s, rot, t = geometry.similarity_4dof(src, dst, weights)
+        poses, total_scale = apply_similarity(poses, s, rot, t), total_scale * s
+        r = np.linalg.norm((antenna_positions(poses, t_key_s, gps.t_s[used], rig) - dst)[:, :2], axis=1) / sigma
+        inlier = r < gate
+        weights = huber_weights(r, huber_k) * inlier / sigma**2
+    return Alignment(poses, t_key_s, total_scale, used, inlier, r * sigma)
+
+
+def check_direction(alignment: Alignment, gps: Gps, sigma_h_m: np.ndarray, rig: Rig, path) -> None:
+    """Error if the aligned vehicle faces against the direction GPS says it travels (a reversed
+    or mirrored reconstruction), rather than exporting a path driven backwards."""
+    world_from_vehicle = alignment.world_from_cam @ geometry.invert(rig.vehicle_from_cam)
+    step = max(1, int(np.ceil(1.0 / gps.period_s)))
+    idx = alignment.gps_used[alignment.inlier]
+    if len(idx) < 2 * step + 1:
+        return
+    travel = gps.enu_m[idx[2 * step :], :2] - gps.enu_m[idx[: -2 * step], :2]
+    t_mid = gps.t_s[idx[step:-step]]
+    # a displacement well above the noise of a difference of two fixes (sqrt(2) sigma per axis)
+    moving = np.linalg.norm(travel, axis=1) > 4.0 * np.median(sigma_h_m)
+    if moving.sum() < 3:
+        return
+    key = np.clip(np.searchsorted(alignment.t_key_s, t_mid[moving]), 0, len(alignment.t_key_s) - 1)
+    forward = world_from_vehicle[key, :2, 0]
+    agree = np.sum(forward * travel[moving], axis=1) > 0
+    if agree.mean() < 0.5:
+        raise InputError(
+            path,
+            f"SfM disagrees with GPS on the direction of travel: the reconstructed camera faces against "
+            f"the GPS track at {100 * (1 - agree.mean()):.0f}% of moving fixes (reversed or mirrored model)",
+        )
+

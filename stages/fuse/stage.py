@@ -1,0 +1,432 @@
+"""Fuse: SfM + GPS -> the metric trajectory of the vehicle reference point (paper sec. 6.2, the
+"least-squares fitting" of the input trajectory), or a GPS-only smoother when SfM is missing.
+
+Order of work: SfM local scale from the road plane -> time sync (if the clock is unknown) ->
+robust 4-DoF Sim3 per model -> standstill detection -> factor graph (graph.py) -> LM with GPS
+outlier rejection -> marginals -> fuse/trajectory.csv, .geojson, .gpx.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from stages import geometry
+from stages.artifacts import Run
+from stages.config import stage_config
+from stages.errors import InputError
+from stages.fuse import graph, scale, standstill, timesync
+from stages.fuse.export import write_maps
+from stages.fuse.inputs import FuseInputs, Gps, Rig, SfmModel, read_inputs
+from stages.geodesy import EnuFrame
+
+STAGE = "fuse"
+NO_VIDEO_RATE_HZ = 10.0
+"""Output rate when the run has no video frames (GPS-only from a log alone)."""
+VERTICAL_UERE_RATIO = 2.0
+"""Initial vertical/horizontal GPS sigma ratio (re-estimated from the residuals)."""
+
+
+@stage_config
+class FuseConfig:
+    gps_uere_m: float = 2.0
+    """Initial per-axis horizontal GPS sigma at HDOP 1; re-estimated from the residuals."""
+    huber_k: float = 1.345
+    """Huber threshold in sigmas for GPS factors (95% efficiency on Gaussian noise)."""
+    outlier_gate_sigma: float = 3.72
+    """A fix whose HDOP-normalised horizontal residual exceeds this is rejected (chi2, 2 dof, 99.9%)."""
+    sfm_rotation_sigma_rad: float = 0.002
+    """Sigma of SfM relative rotation between consecutive keyframes (bundle-adjusted, ~0.1 deg)."""
+    sfm_scale_sigma: float = 0.05
+    """Relative sigma of SfM step lengths where no road plane measures the local scale."""
+    sfm_floor_sigma_m: float = 0.005
+    """Smallest translation sigma of an SfM keyframe step (triangulation noise floor)."""
+    min_sfm_coverage: float = 0.3
+    """Below this fraction of the clip covered by SfM models, fuse runs GPS-only."""
+    scale_window_s: float = 2.0
+    """Median window of the road-plane local scale: longer than plane-fit noise, shorter than drift."""
+    road_depression_deg: tuple[float, float] = (6.0, 40.0)
+    """Road points lie this far below the vehicle's horizon as seen from the camera."""
+    road_lateral_ratio: float = 0.5
+    """... and within this lateral/forward ratio (a lane-wide cone ahead)."""
+    road_min_points: int = 15
+    """Fewest points for a road-plane fit at a keyframe."""
+    road_max_tilt_deg: float = 10.0
+    """A fitted plane tilted more than this from the vehicle's up is not the road."""
+    lateral_m_rt_s: float = 0.02
+    """Non-holonomic prior: lateral slip of the rear-axle point, random walk per sqrt(s)."""
+    vertical_m_rt_s: float = 0.02
+    """Planar prior: vertical motion in the vehicle frame, per sqrt(s)."""
+    tilt_rad_rt_s: float = 0.01
+    """Roll/pitch change per sqrt(s) (suspension motion)."""
+    yaw_rad_rt_s: float = 0.5
+    """Yaw change per sqrt(s) of the motion prior (loose: SfM or GPS shapes the turns)."""
+    abs_tilt_rad: float = 0.05
+    """Absolute roll/pitch prior about level (road grades up to ~5%)."""
+    course_floor_deg: float = 0.2
+    """Smallest sigma of a GPS course heading, whatever the measured course noise."""
+    standstill_floor_m_s: float = 0.1
+    """Standstill speed threshold never goes below this, whatever the measured speed noise."""
+    standstill_min_s: float = 0.5
+    """Shorter still spans get no zero-motion factors (a car does not stop for a blink)."""
+    max_time_offset_s: float = 5.0
+    """Time sync searches GPS clock offsets within +- this (ingest's GPS margin)."""
+    time_step_s: float = 0.01
+    """Grid step of the time-offset search before parabolic refinement."""
+    max_rounds: int = 4
+    """Most LM + outlier-rejection rounds."""
+
+
+@dataclass
+class ModelStats:
+    model_id: int
+    keyframes: int
+    t_start_s: float
+    t_end_s: float
+    road_plane_keyframes: int
+    metres_per_unit: float
+    """Median scale of the model after road-plane and GPS scaling."""
+    scale_drift: float
+    """(max - min) / median of the local scale along the model (0 without a road plane)."""
+    gps_scale_correction: float
+    """Scale the GPS Sim3 applied on top of the road-plane scale (1 = the two agree)."""
+    sim3_rms_m: float
+    """Horizontal RMS GPS residual of the Sim3-only alignment (inliers)."""
+
+
+@dataclass
+class FuseResult:
+    mode: str
+    """'fused' (SfM + GPS) or 'gps_only' (GPS and the motion prior alone)."""
+    mode_reason: str
+    frames: int
+    nodes: int
+    gps_fixes: int
+    gps_outside_video: int
+    gps_outliers: int
+    gps_outlier_t_s: list[float]
+    gps_gaps: list[tuple[float, float]]
+    """Spans between fixes longer than twice the GPS period (bridged by SfM and the motion prior)."""
+    gps_uere_m: tuple[float, float]
+    """Horizontal and vertical sigma at HDOP 1, re-estimated from the inlier residuals."""
+    gps_residual_rms_m: float
+    time_sync: str
+    time_offset_s: float
+    time_offset_sigma_s: float | None
+    sfm_coverage: float
+    sfm_models: list[ModelStats]
+    scale: float | None
+    """Metres per model unit of the largest model."""
+    scale_drift: float | None
+    standstill_spans: list[tuple[float, float]]
+    zero_motion_steps: int
+    standstill_thresholds: dict
+    lm_iterations: int
+    rounds: int
+    sigma_xy_median_m: float
+    sigma_xy_max_m: float
+    wall_s: float
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class MetricModel:
+    """A model with metric (road-plane scaled) poses, its local scale and its GPS alignment."""
+
+    model: SfmModel
+    local: scale.LocalScale | None
+    alignment: scale.Alignment
+
+    def step_rel_sigma(self, fallback: float) -> np.ndarray:
+        """Relative sigma of each keyframe step's length."""
+        if self.local is None:
+            return np.full(len(self.model.t_s) - 1, fallback)
+        return np.maximum(self.local.rel_sigma[1:], self.local.rel_sigma[:-1])
+
+
+def road_view(cfg: FuseConfig) -> scale.RoadView:
+    return scale.RoadView(*cfg.road_depression_deg, cfg.road_lateral_ratio, cfg.road_min_points, cfg.road_max_tilt_deg)
+
+
+def metric_poses(model: SfmModel, gps: Gps, rig: Rig, cfg: FuseConfig) -> tuple[np.ndarray, scale.LocalScale | None]:
+    """Keyframe poses in metres: road-plane local scale where the road is seen, else a rough
+    GPS speed ratio (the Sim3 refines the average either way)."""
+    local = scale.local_scale(model, rig, road_view(cfg), cfg.scale_window_s, cfg.sfm_scale_sigma) if len(model.points) else None
+    step = local.scale if local is not None else np.full(len(model.t_s), scale.rough_scale(model, gps))
+    return scale.rescale(model, step), local
+
+
+def sync_clock(inputs: FuseInputs, metric: list[tuple[SfmModel, np.ndarray]], cfg: FuseConfig) -> timesync.TimeSync:
+    if inputs.time_sync != "assumed":
+        return timesync.TimeSync(0.0, 0.0, "given")
+    if not metric:
+        return timesync.TimeSync(0.0, None, "not_estimable")
+    model, poses = metric[0]
+    return timesync.estimate_offset(inputs.gps, model.t_s, poses[:, :3, 3], cfg.max_time_offset_s, cfg.time_step_s)
+
+
+def gps_gaps(gps: Gps) -> list[tuple[float, float]]:
+    dt = np.diff(gps.t_s)
+    gap = np.flatnonzero(dt > 2 * gps.period_s)
+    return [(float(gps.t_s[i]), float(gps.t_s[i + 1])) for i in gap]
+
+
+def smoothed_heading(t_s: np.ndarray, gps: Gps) -> np.ndarray:
+    """Heading from GPS displacements over about +-1 s, held where the car does not move."""
+    half = max(1, int(round(1.0 / gps.period_s)))
+    e, n = gps.enu_m[:, 0], gps.enu_m[:, 1]
+    idx = np.arange(len(gps))
+    lo, hi = np.clip(idx - half, 0, len(gps) - 1), np.clip(idx + half, 0, len(gps) - 1)
+    yaw = np.unwrap(np.arctan2(n[hi] - n[lo], e[hi] - e[lo]))
+    return np.interp(t_s, gps.t_s, yaw)
+
+
+def course_headings(node_t_s: np.ndarray, gps_node: np.ndarray, gps: Gps, init: np.ndarray, rig: Rig, floor_rad: float):
+    """Vehicle heading measured by the Doppler course at each fix node, corrected for the lever arm.
+
+    The antenna moves at v_ref + w x r: in the vehicle frame (v - w r_y, w r_x), so the course
+    leads the heading by beta = atan2(w r_x, v - w r_y) in a turn (w from the initial yaw rate).
+    Sigma is the course noise measured from the log (MAD of second differences / sqrt 6).
+    """
+    yaw = np.full(len(node_t_s), np.nan)
+    moving = np.isfinite(gps.course_yaw_rad) & (np.nan_to_num(gps.speed_m_s) > standstill.DRIVING_M_S)
+    if moving.sum() < 3:
+        return yaw, floor_rad
+    rate = np.gradient(np.unwrap(geometry.yaw_pitch_roll(init[:, :3, :3])[:, 0]), node_t_s)[gps_node]
+    beta = np.arctan2(rate * rig.antenna_m[0], gps.speed_m_s - rate * rig.antenna_m[1])
+    course = np.unwrap(gps.course_yaw_rad[moving])
+    sigma = max(scale.MAD_TO_SIGMA * np.median(np.abs(np.diff(course, 2))) / np.sqrt(6), floor_rad) if moving.sum() > 3 else floor_rad
+    yaw[gps_node[moving]] = (gps.course_yaw_rad - beta)[moving]
+    return yaw, float(sigma)
+
+
+def gps_initial(node_t_s: np.ndarray, gps: Gps, rig: Rig) -> np.ndarray:
+    """Initial poses from GPS alone: antenna track interpolated, lever arm removed, level, GPS heading."""
+    yaw = smoothed_heading(node_t_s, gps)
+    rot = geometry.rotation_z(yaw)
+    antenna = np.column_stack([np.interp(node_t_s, gps.t_s, gps.enu_m[:, i]) for i in range(3)])
+    return geometry.pose(rot, antenna - rot @ rig.antenna_m)
+
+
+def forward_prior(node_t_s: np.ndarray, gps: Gps, cfg: FuseConfig, sigma_h_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Forward step and its sigma per node pair: Doppler speed x dt when the log has speed
+    (sigma_v from its measured noise, correlated over one GPS period), else GPS displacement over
+    +-1 s (far weaker). Per-step sigma sigma_v sqrt(dt T) makes one period's sum sigma_v T."""
+    dt = np.diff(node_t_s)
+    mid = 0.5 * (node_t_s[1:] + node_t_s[:-1])
+    has_speed = np.isfinite(gps.speed_m_s)
+    if has_speed.sum() >= max(3, 0.5 * len(gps)):
+        sigma_v = max(standstill.speed_noise_m_s(gps.speed_m_s), 0.02)
+        speed = np.interp(mid, gps.t_s[has_speed], gps.speed_m_s[has_speed])
+    else:
+        span_s = 2.0
+        sigma_v = np.sqrt(2) * sigma_h_m / span_s
+        half = max(1, int(round(span_s / 2 / gps.period_s)))
+        v = np.linalg.norm(gps.enu_m[2 * half :, :2] - gps.enu_m[: -2 * half, :2], axis=1) / (
+            gps.t_s[2 * half :] - gps.t_s[: -2 * half]
+        )
+        speed = np.interp(mid, gps.t_s[half:-half], v) if len(v) else np.zeros_like(mid)
+    return speed * dt, sigma_v * np.sqrt(dt * gps.period_s)
+
+
+def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig, cfg: FuseConfig) -> list:
+    """Between-keyframe relative vehicle motion of every aligned model, on the matching nodes."""
+    cam_from_vehicle = geometry.invert(rig.vehicle_from_cam)
+    steps = []
+    for m in models:
+        node = nearest(node_t_s, m.model.t_s)
+        world_from_vehicle = m.alignment.world_from_cam @ cam_from_vehicle
+        rel = geometry.invert(world_from_vehicle[:-1]) @ world_from_vehicle[1:]
+        length = np.linalg.norm(rel[:, :3, 3], axis=1)
+        sigma_t = np.hypot(m.step_rel_sigma(cfg.sfm_scale_sigma) * length, cfg.sfm_floor_sigma_m)
+        steps += [
+            (int(node[k]), int(node[k + 1]), rel[k], cfg.sfm_rotation_sigma_rad, float(sigma_t[k]))
+            for k in range(len(rel))
+            if node[k + 1] > node[k]
+        ]
+    return steps
+
+
+def sfm_coverage(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+    """World-from-vehicle of the Sim3-aligned SfM at each node (SE(3)-interpolated between
+    keyframes) and the id of the model covering it (-1: none; the largest model wins overlaps)."""
+    poses = np.tile(np.eye(4), (len(node_t_s), 1, 1))
+    owner = np.full(len(node_t_s), -1)
+    for rank, m in reversed(list(enumerate(models))):
+        inside = (node_t_s >= m.model.t_s[0]) & (node_t_s <= m.model.t_s[-1])
+        wfc = geometry.interpolate_poses(m.model.t_s, m.alignment.world_from_cam, node_t_s[inside])
+        poses[inside] = wfc @ geometry.invert(rig.vehicle_from_cam)
+        owner[inside] = rank
+    return poses, owner
+
+
+def motion_steps(node_t_s, init: np.ndarray, owner: np.ndarray, forward_m: np.ndarray, models, cfg: FuseConfig):
+    """Motion prior per node pair: the SfM-interpolated relative motion inside a model (rotation
+    sigma of one keyframe step, scaled by sqrt of the step's share of it), identity rotation and no
+    sideways or vertical motion outside; the forward translation is always the GPS-speed step."""
+    dt = np.diff(node_t_s)
+    steps = geometry.invert(init[:-1]) @ init[1:]
+    inside = (owner[:-1] >= 0) & (owner[:-1] == owner[1:])
+    steps[~inside] = np.eye(4)
+    steps[:, 0, 3] = forward_m
+    key_dt = np.median(np.concatenate([np.diff(m.model.t_s) for m in models])) if models else 1.0
+    rot_sigma = np.column_stack([cfg.tilt_rad_rt_s * np.sqrt(dt)] * 2 + [cfg.yaw_rad_rt_s * np.sqrt(dt)])
+    rot_sigma[inside] = cfg.sfm_rotation_sigma_rad * np.sqrt(dt[inside] / key_dt)[:, None]
+    return steps, rot_sigma
+
+
+def nearest(sorted_t_s: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    """Index of the nearest element of ``sorted_t_s`` to each of ``t_s``."""
+    right = np.clip(np.searchsorted(sorted_t_s, t_s), 1, len(sorted_t_s) - 1)
+    return np.where(np.abs(sorted_t_s[right - 1] - t_s) <= np.abs(sorted_t_s[right] - t_s), right - 1, right)
+
+
+def node_times(out_t_s: np.ndarray, gps_t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Nodes at every output time and every GPS epoch (a fix within 1 ms of a frame shares it)."""
+    extra = gps_t_s[np.abs(out_t_s[nearest(out_t_s, gps_t_s)] - gps_t_s) > 1e-3]
+    nodes = np.unique(np.concatenate([out_t_s, extra]))
+    return nodes, nearest(nodes, out_t_s), nearest(nodes, gps_t_s)
+
+
+def output_table(t_s: np.ndarray, poses: np.ndarray, sigma_xy_m: np.ndarray) -> dict:
+    ypr = geometry.yaw_pitch_roll(poses[:, :3, :3])
+    xyz = poses[:, :3, 3]
+    velocity = np.gradient(xyz[:, :2], t_s, axis=0)
+    return {
+        "t_s": t_s, "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "yaw": np.unwrap(ypr[:, 0]),
+        "pitch": ypr[:, 1], "roll": ypr[:, 2], "speed": np.linalg.norm(velocity, axis=1), "sigma_xy": sigma_xy_m,
+    }  # fmt: skip
+
+
+def prepare_models(inputs: FuseInputs, cfg: FuseConfig, warnings: list[str]):
+    """Metric poses of each model that overlaps enough GPS; models too short are dropped."""
+    metric = []
+    for model in inputs.models:
+        if model.duration_s <= 0:
+            continue
+        poses, local = metric_poses(model, inputs.gps, inputs.rig, cfg)
+        metric.append((model, poses, local))
+    return metric
+
+
+def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarray, path, warnings) -> list[MetricModel]:
+    out = []
+    for model, poses, local in metric:
+        try:
+            alignment = scale.align_to_gps(poses, model.t_s, gps, sigma_h0, rig, cfg.huber_k, cfg.outlier_gate_sigma)
+        except ValueError:
+            warnings.append(f"SfM model {model.model_id} overlaps fewer than three GPS fixes; not used")
+            continue
+        scale.check_direction(alignment, gps, sigma_h0, rig, path)
+        out.append(MetricModel(model, local, alignment))
+    return out
+
+
+def model_stats(m: MetricModel, metric_poses_m: np.ndarray) -> ModelStats:
+    raw = np.linalg.norm(np.diff(m.model.world_from_cam[:, :3, 3], axis=0), axis=1)
+    metric = np.linalg.norm(np.diff(m.alignment.world_from_cam[:, :3, 3], axis=0), axis=1)
+    moving = raw > 1e-9
+    a = m.alignment
+    return ModelStats(
+        model_id=m.model.model_id,
+        keyframes=len(m.model.t_s),
+        t_start_s=float(m.model.t_s[0]),
+        t_end_s=float(m.model.t_s[-1]),
+        road_plane_keyframes=int(m.local.measured.sum()) if m.local is not None else 0,
+        metres_per_unit=float(np.median(metric[moving] / raw[moving])) if moving.any() else float("nan"),
+        scale_drift=m.local.drift if m.local is not None else 0.0,
+        gps_scale_correction=a.scale,
+        sim3_rms_m=float(np.sqrt(np.mean(a.residual_m[a.inlier] ** 2))),
+    )
+
+
+def run(run: Run, cfg: FuseConfig) -> FuseResult:
+    start = time.perf_counter()
+    inputs = read_inputs(run)
+    warnings: list[str] = []
+    out_t = inputs.frame_t_s
+    if len(out_t) == 0:
+        out_t = np.arange(inputs.gps.t_s[0], inputs.gps.t_s[-1], 1.0 / NO_VIDEO_RATE_HZ)
+    duration_s = float(out_t[-1] - out_t[0])
+
+    metric = prepare_models(inputs, cfg, warnings)
+    coverage = sum(m.duration_s for m, _, _ in metric) / max(duration_s, 1e-9)
+    sync = sync_clock(inputs, [(m, p) for m, p, _ in metric], cfg)
+    gps_all = inputs.gps.shifted(sync.offset_s)
+    inside = (gps_all.t_s >= out_t[0]) & (gps_all.t_s <= out_t[-1])
+    if inside.sum() < 2:
+        raise InputError(run.path("ingest", "gps.csv"), "fewer than two GPS fixes within the video after time sync")
+    gps = gps_all.take(inside)
+    sigma_h0 = cfg.gps_uere_m * gps.hdop
+
+    use_sfm = coverage >= cfg.min_sfm_coverage
+    models = align_models(metric, gps, inputs.rig, cfg, sigma_h0, run.path("sfm", "poses.csv"), warnings) if use_sfm else []
+    mode = "fused" if models else "gps_only"
+    reason = (
+        "SfM and GPS fused" if models
+        else "no SfM poses" if not inputs.models
+        else f"SfM covers {100 * coverage:.0f}% of the clip (< {100 * cfg.min_sfm_coverage:.0f}%)"
+    )  # fmt: skip
+
+    nodes, out_node, gps_node = node_times(out_t, gps.t_s)
+    still_frame, spans, thresholds = standstill.still_frames(nodes, gps, inputs.flow, cfg.standstill_floor_m_s, cfg.standstill_min_s)
+    sfm_poses, owner = sfm_coverage(nodes, models, inputs.rig)
+    init = np.where((owner >= 0)[:, None, None], sfm_poses, gps_initial(nodes, gps, inputs.rig))
+    forward_m, forward_sigma_m = forward_prior(nodes, gps, cfg, float(np.median(sigma_h0)))
+    steps, step_rot_sigma = motion_steps(nodes, init, owner, forward_m, models, cfg)
+    yaw_prior, yaw_sigma = course_headings(nodes, gps_node, gps, init, inputs.rig, np.radians(cfg.course_floor_deg))
+    prior = graph.MotionPrior(cfg.lateral_m_rt_s, cfg.vertical_m_rt_s, cfg.tilt_rad_rt_s, cfg.yaw_rad_rt_s, cfg.abs_tilt_rad)
+    problem = graph.Problem(
+        nodes, init, steps, step_rot_sigma, forward_sigma_m, still_frame[1:] & still_frame[:-1],
+        yaw_prior, np.full(len(nodes), yaw_sigma), gps_node, gps.enu_m, gps.hdop,
+        inputs.rig.antenna_m, prior, sfm_steps(nodes, models, inputs.rig, cfg),
+    )  # fmt: skip
+    uere0 = (cfg.gps_uere_m, VERTICAL_UERE_RATIO * cfg.gps_uere_m)
+    solution = graph.solve(problem, uere0, cfg.huber_k, cfg.outlier_gate_sigma, cfg.max_rounds)
+    sigma = graph.sigma_xy(solution, out_node)
+    table = output_table(out_t, solution.poses[out_node], sigma)
+
+    origin = run.read_json("ingest", "origin.json")
+    with run.writing(STAGE) as folder:
+        run.write_table(STAGE, "trajectory.csv", table)
+        write_maps(folder, EnuFrame(origin["lat"], origin["lon"], origin["alt"]), table, {"mode": mode})
+
+    stats = [model_stats(m, m.alignment.world_from_cam) for m in models]
+    return FuseResult(
+        mode=mode,
+        mode_reason=reason,
+        frames=len(inputs.frame_t_s),
+        nodes=len(nodes),
+        gps_fixes=len(gps),
+        gps_outside_video=int((~inside).sum()),
+        gps_outliers=int((~solution.gps_inlier).sum()),
+        gps_outlier_t_s=[float(t) for t in gps.t_s[~solution.gps_inlier]],
+        gps_gaps=gps_gaps(gps),
+        gps_uere_m=solution.uere_m,
+        gps_residual_rms_m=float(np.sqrt(np.mean(solution.res_h_m[solution.gps_inlier] ** 2))),
+        time_sync=sync.method,
+        time_offset_s=sync.offset_s,
+        time_offset_sigma_s=sync.sigma_s,
+        sfm_coverage=float(min(coverage, 1.0)),
+        sfm_models=stats,
+        scale=stats[0].metres_per_unit if stats else None,
+        scale_drift=stats[0].scale_drift if stats else None,
+        standstill_spans=spans,
+        zero_motion_steps=int(problem.still_step.sum()),
+        standstill_thresholds=thresholds,
+        lm_iterations=solution.iterations,
+        rounds=solution.rounds,
+        sigma_xy_median_m=float(np.median(sigma)),
+        sigma_xy_max_m=float(np.max(sigma)),
+        wall_s=time.perf_counter() - start,
+        warnings=warnings,
+    )
+
+
+def sim3_trajectory(models: list[MetricModel], t_s: np.ndarray, rig: Rig) -> dict:
+    """The SfM + Sim3-only baseline (no graph): aligned keyframes interpolated on SE(3) to ``t_s``,
+    NaN where no model covers a time. Speed from the same central differences as the fused output."""
+    poses, owner = sfm_coverage(t_s, models, rig)
+    poses[owner < 0] = np.nan
+    return output_table(t_s, poses, np.full(len(t_s), np.nan))

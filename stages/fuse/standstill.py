@@ -1,0 +1,68 @@
+"""Standstill from the data itself: GPS Doppler speed and (when the track stage measured it) the
+median KLT flow must both be near zero. Zero-motion factors go only into these spans.
+
+Thresholds come from the inputs: the GPS speed noise is measured from the log (MAD of second
+differences, which cancel smooth acceleration), and the flow threshold is that speed converted
+to pixels by the flow-per-speed ratio measured while driving.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from stages.fuse.inputs import Gps
+from stages.fuse.scale import MAD_TO_SIGMA
+
+SPEED_NOISE_K = 3.0
+"""A fix is still when its speed is within this many noise sigmas of zero."""
+DRIVING_M_S = 2.0
+"""Frames above this GPS speed calibrate the flow-per-speed ratio."""
+
+
+def speed_noise_m_s(speed_m_s: np.ndarray) -> float:
+    """Noise sigma of Doppler speed: MAD of second differences / sqrt(6) (white noise model)."""
+    d2 = np.diff(speed_m_s[np.isfinite(speed_m_s)], 2)
+    return float(MAD_TO_SIGMA * np.median(np.abs(d2)) / np.sqrt(6)) if len(d2) else np.nan
+
+
+def spans_of(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
+    """(start, end) times of the runs of True in ``mask`` (a run of one sample is a point)."""
+    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
+
+
+def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: float, min_span_s: float):
+    """Per-frame standstill mask, its spans, and the thresholds used.
+
+    A frame is still when it lies between two consecutive still fixes (speed below threshold),
+    so a span ends at the last still fix before the car moves: conservative by construction.
+    With flow, its frames must also be below the flow threshold.
+    """
+    speed = gps.speed_m_s
+    if not np.isfinite(speed).sum() >= 5:
+        return np.zeros(len(frame_t_s), bool), [], {"speed_m_s": None, "flow_px": None}
+    threshold = max(floor_m_s, SPEED_NOISE_K * speed_noise_m_s(speed))
+    still_fix = np.isfinite(speed) & (speed < threshold)
+    k = np.clip(np.searchsorted(gps.t_s, frame_t_s, side="right") - 1, 0, len(gps) - 2)
+    inside = (frame_t_s >= gps.t_s[0]) & (frame_t_s <= gps.t_s[-1])
+    still = inside & still_fix[k] & still_fix[k + 1]
+    flow_px = None
+    if flow is not None:
+        flow_px, flow_still = flow_threshold(frame_t_s, gps, flow, threshold)
+        still &= flow_still
+    spans = [s for s in spans_of(still, frame_t_s) if s[1] - s[0] >= min_span_s]
+    keep = np.zeros_like(still)
+    for a, b in spans:
+        keep |= (frame_t_s >= a) & (frame_t_s <= b)
+    return keep, spans, {"speed_m_s": threshold, "flow_px": flow_px}
+
+
+def flow_threshold(frame_t_s: np.ndarray, gps: Gps, flow: dict, speed_threshold_m_s: float):
+    """Flow threshold (px) = speed threshold x median(flow / speed) while driving; per-frame test."""
+    flow_px = np.interp(frame_t_s, flow["t_s"], flow["median_flow_px"])
+    speed = np.interp(frame_t_s, gps.t_s, np.nan_to_num(gps.speed_m_s))
+    driving = speed > DRIVING_M_S
+    if driving.sum() < 10:
+        return None, np.ones(len(frame_t_s), bool)
+    threshold_px = float(speed_threshold_m_s * np.median(flow_px[driving] / speed[driving]))
+    return threshold_px, flow_px < threshold_px
