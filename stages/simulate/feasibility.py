@@ -41,8 +41,10 @@ class FeasibilityIssue:
 def _limits(p: VehiclePreset) -> dict[str, float]:
     """Longitudinal limits (m/s^2) of a front-driven, front-braked car with load transfer."""
     mu, h_over_l = p.tyre_friction * USABLE_GRIP, p.com_height_m / p.wheelbase_m
-    drive = min(2 * p.max_drive_torque_nm / p.wheel_radius_m / p.mass_kg, mu * GRAVITY_M_S2 * FRONT_SHARE / (1 + mu * h_over_l))
-    brake = min(2 * p.max_brake_torque_nm / p.wheel_radius_m / p.mass_kg, mu * GRAVITY_M_S2 * FRONT_SHARE / max(1 - mu * h_over_l, 0.1))
+    front_grip = mu * GRAVITY_M_S2 * FRONT_SHARE
+    # accelerating unloads the front axle, braking loads it (load transfer h/l per g)
+    drive = min(2 * p.max_drive_torque_nm / p.wheel_radius_m / p.mass_kg, front_grip / (1 + mu * h_over_l))
+    brake = min(2 * p.max_brake_torque_nm / p.wheel_radius_m / p.mass_kg, front_grip / max(1 - mu * h_over_l, 0.1))
     return {"traction": drive, "braking": brake}
 
 
@@ -78,8 +80,7 @@ def find_infeasible(traj: Trajectory, p: VehiclePreset) -> list[FeasibilityIssue
     for reason, (demand, limit, unit) in demands(traj, p).items():
         for i, j in _stretches(demand > limit):
             peak = i + int(np.argmax(demand[i : j + 1]))
-            issues.append(
-                FeasibilityIssue(reason, float(traj.t_s[i]), float(traj.t_s[j]), float(traj.x[peak]), float(traj.y[peak]),
-                                 float(demand[peak]), float(limit), unit)
-            )  # fmt: skip
+            where = float(traj.x[peak]), float(traj.y[peak])
+            span = float(traj.t_s[i]), float(traj.t_s[j])
+            issues.append(FeasibilityIssue(reason, *span, *where, float(demand[peak]), float(limit), unit))
     return sorted(issues, key=lambda issue: issue.t_start_s)

@@ -48,7 +48,9 @@ class Ground:
 
     def mjcf_geom(self, contype: int, conaffinity: int, friction: float) -> str:
         """The ground ``<geom>`` colliding with the given bit masks."""
-        common = f'name="{GROUND_GEOM}" contype="{contype}" conaffinity="{conaffinity}" friction="{friction} 0.005 0.0001"'
+        common = (
+            f'name="{GROUND_GEOM}" contype="{contype}" conaffinity="{conaffinity}" friction="{friction} 0.005 0.0001"'
+        )
         if self.is_flat:
             return f'<geom {common} type="plane" size="0 0 1" pos="0 0 {self.base_z_m:.4f}" material="road"/>'
         cx, cy = self.centre_xy_m

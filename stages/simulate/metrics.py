@@ -26,7 +26,13 @@ class TrackingErrors:
 
 
 def tracking_errors(
-    t_s: np.ndarray, x: np.ndarray, y: np.ndarray, ref_x: np.ndarray, ref_y: np.ndarray, ref_yaw: np.ndarray, ref_speed: np.ndarray
+    t_s: np.ndarray,
+    x: np.ndarray,
+    y: np.ndarray,
+    ref_x: np.ndarray,
+    ref_y: np.ndarray,
+    ref_yaw: np.ndarray,
+    ref_speed: np.ndarray,
 ) -> TrackingErrors:
     """Errors of a simulated path ``x, y`` against the reference sampled at the same times."""
     ex, ey = ref_x - x, ref_y - y

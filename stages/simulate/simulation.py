@@ -143,7 +143,8 @@ def simulate_vehicle(
     return SimulationOutput(
         t_s=t_sim, x=log[:, 0], y=log[:, 1], z=log[:, 2], yaw=np.unwrap(log[:, 3]), speed=log[:, 4],
         steer_rad=log[:, 6], torque_nm=log[:, 7], input_start=input_start, errors=errors,
-        penetration_m=log[:, 8], max_penetration_m=float(log[:, 8].max(initial=0.0)), max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
+        penetration_m=log[:, 8], max_penetration_m=float(log[:, 8].max(initial=0.0)),
+        max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
         infeasible=find_infeasible(traj, preset), diverged=diverged,
         wall_time_s=time.perf_counter() - started, ground=ground, mjcf=xml,
     )  # fmt: skip
