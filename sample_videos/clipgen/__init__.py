@@ -1,0 +1,1 @@
+"""Building blocks of the sample-clip generator: paths, motion, crash, GPS, world, rendering."""
