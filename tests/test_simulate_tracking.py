@@ -6,8 +6,10 @@ import pytest
 
 from stages.simulate import synthetic
 from stages.simulate.presets import PRESETS
+from stages.simulate.reference import sample_noise
 from stages.simulate.simulation import simulate_vehicle
 from stages.simulate.vehicle import max_bicycle_steer_rad
+from stages.trajectory import Trajectory
 
 SEDAN = PRESETS["sedan"]
 DRIVES = {
@@ -61,3 +63,16 @@ def test_other_presets_follow_the_same_turn():
     for preset in ("suv", "van"):
         out = simulate_vehicle(synthetic.circle(25.0, 9.0, 5.0), PRESETS[preset])
         assert out.errors.rms_m <= 0.03, preset
+
+
+def test_measurement_noise_is_smoothed_not_chased():
+    clean = synthetic.s_curve(20.0, 8.0, 8.0)
+    rng = np.random.default_rng(0)
+    n = len(clean)
+    noisy = Trajectory(clean.t_s, clean.x + rng.normal(0, 0.05, n), clean.y + rng.normal(0, 0.05, n),
+                       clean.z, clean.yaw, clean.speed)  # fmt: skip
+    assert sample_noise(noisy.x) == pytest.approx(0.05, rel=0.3)
+    assert sample_noise(clean.x) < 1e-4  # a clean drive is tracked as given
+    out = simulate_vehicle(noisy, SEDAN)
+    x, y = np.interp(clean.t_s, out.t_s, out.x), np.interp(clean.t_s, out.t_s, out.y)
+    assert np.sqrt(np.mean((x - clean.x) ** 2 + (y - clean.y) ** 2)) <= 0.03  # closer to the truth than the data

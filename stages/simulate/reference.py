@@ -13,13 +13,51 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
+from scipy.interpolate import PchipInterpolator, make_smoothing_spline
 
 from stages.trajectory import Trajectory
 
 END_PAD_S = 2.0
 """Straight continuation past the input's end, so look-ahead targets near the end exist."""
 MOVING_M_S = 0.05
+NOISE_FLOOR = {"x": 0.002, "y": 0.002, "z": 0.002, "yaw": 0.001}
+"""Sample noise (m, rad) above which a column is smoothed before it is tracked."""
+SMOOTHING_CUTOFF_HZ = 1.0
+"""Where a noisy column is smoothed, motion above this frequency is taken for noise."""
+
+
+def sample_noise(values: np.ndarray) -> float:
+    """Robust estimate of white noise on a smooth signal, from its third differences.
+
+    A car's motion changes little in its third difference between samples (jerk * dt^3 is a
+    fraction of a millimetre at 30 Hz); white noise of std s gives third differences of std
+    s * sqrt(20), whose median absolute value is 0.6745 times that.
+    """
+    if len(values) < 8:
+        return 0.0
+    return float(np.median(np.abs(np.diff(values, 3))) / 0.6745 / math.sqrt(20))
+
+
+def denoised(traj: Trajectory) -> Trajectory:
+    """The trajectory with noisy columns replaced by a smoothing spline cutting off at 1 Hz.
+
+    Measured positions jitter by centimetres from sample to sample; a car cannot follow that, and
+    steering at a target a metre ahead turns it into steering chatter that saturates the steering
+    rate and throws the car off (5 cm of noise did). A cubic smoothing spline with penalty
+    ``lam`` passes ``1 / (1 + lam * dt * omega^4)`` of a frequency ``omega``; ``lam`` is set for
+    half at SMOOTHING_CUTOFF_HZ, which keeps a car's own manoeuvres (well below 1 Hz) intact. Clean
+    columns (noise under NOISE_FLOOR) are kept as they are; the tracking errors are still measured
+    against the input as given.
+    """
+    dt_s = float(np.median(np.diff(traj.t_s)))
+    lam = 1.0 / ((2 * math.pi * SMOOTHING_CUTOFF_HZ) ** 4 * dt_s)
+    columns = {}
+    for name, floor in NOISE_FLOOR.items():
+        values = getattr(traj, name)
+        if sample_noise(values) > floor:
+            values = make_smoothing_spline(traj.t_s, values, lam=lam)(traj.t_s)
+        columns[name] = values
+    return Trajectory(traj.t_s, columns["x"], columns["y"], columns["z"], columns["yaw"], traj.speed)
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,7 @@ from stages.simulate.ground import Ground, deepest_penetration_m, ground_along_p
 from stages.simulate.leadin import LeadIn, with_lead_in
 from stages.simulate.metrics import TrackingErrors, tracking_errors
 from stages.simulate.presets import VehiclePreset
-from stages.simulate.reference import Reference, build_reference
+from stages.simulate.reference import Reference, build_reference, denoised
 from stages.simulate.servo import PDServo, ServoGains
 from stages.simulate.stanley import Stanley, StanleyGains
 from stages.simulate.vehicle import Vehicle, compile_world, ground_geom_id, world_mjcf
@@ -106,7 +106,7 @@ def simulate_vehicle(
     started = time.perf_counter()
     nstep = max(1, round(1.0 / (control_rate_hz * timestep_s)))
     dt_s = nstep * timestep_s
-    full = with_lead_in(traj, lead, dt_s)
+    full = with_lead_in(denoised(traj), lead, dt_s)
     input_start = len(full) - len(traj)
     ref = build_reference(full, preset.wheelbase_m, dt_s)
     ground = ground_along_path(ref.x, ref.y, ref.z)
