@@ -120,3 +120,34 @@ def umeyama(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None,
     var_s = w @ np.sum(xs**2, axis=1)
     scale = float(np.trace(np.diag(sing) @ d) / var_s) if with_scale else 1.0
     return scale, rot, mu_d - scale * rot @ mu_s
+
+
+def level_rotation(up: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking the direction ``up`` (3,) onto +z (Rodrigues)."""
+    a = np.asarray(up, float) / np.linalg.norm(up)
+    axis = np.cross(a, [0.0, 0.0, 1.0])
+    sin_angle, cos_angle = np.linalg.norm(axis), a[2]
+    if sin_angle < 1e-12:
+        return np.eye(3) if cos_angle > 0 else np.diag([1.0, -1.0, -1.0])
+    return Rotation.from_rotvec(axis / sin_angle * np.arctan2(sin_angle, cos_angle)).as_matrix()
+
+
+def similarity_4dof(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None, with_scale: bool = True):
+    """Weighted similarity with rotation about z only (yaw), for levelled data: returns (s, R, t).
+
+    The gravity-aware alignment used in visual-inertial evaluation: with both point sets already
+    level, roll and pitch are not estimated from the positions, so a straight (collinear) track
+    cannot roll the result about its own axis. Yaw and scale are the closed-form 2-D Umeyama
+    solution on the horizontal coordinates (s = 1 when ``with_scale`` is False); z takes the
+    weighted mean offset. Never a mirror.
+    """
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    mu_s, mu_d = w @ src, w @ dst
+    xs, xd = src - mu_s, dst - mu_d
+    dot = w @ (xs[:, 0] * xd[:, 0] + xs[:, 1] * xd[:, 1])
+    cross = w @ (xs[:, 0] * xd[:, 1] - xs[:, 1] * xd[:, 0])
+    yaw = np.arctan2(cross, dot)
+    scale = float(np.hypot(dot, cross) / (w @ np.sum(xs[:, :2] ** 2, axis=1))) if with_scale else 1.0
+    rot = rotation_z(yaw)
+    return scale, rot, mu_d - scale * rot @ mu_s

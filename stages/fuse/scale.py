@@ -47,11 +47,13 @@ class LocalScale:
 
 
 def robust_plane(points: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, float, int]:
-    """Plane n.p + d = 0 by total least squares (SVD), re-fitted on points within 3 sigma (MAD)."""
+    """Plane n.p + d = 0 by total least squares (normal: least eigenvector of the scatter matrix),
+    re-fitted on points within 3 sigma (MAD) of the previous fit."""
     keep = np.ones(len(points), bool)
     for _ in range(iterations):
         centroid = points[keep].mean(axis=0)
-        normal = np.linalg.svd(points[keep] - centroid)[2][2]
+        centred = points[keep] - centroid
+        normal = np.linalg.eigh(centred.T @ centred)[1][:, 0]
         dist = (points - centroid) @ normal
         spread = MAD_TO_SIGMA * np.median(np.abs(dist[keep])) + 1e-12
         keep = np.abs(dist) < 3 * spread
@@ -161,12 +163,14 @@ def apply_similarity(world_from_cam: np.ndarray, s: float, rot: np.ndarray, t: n
 
 
 def align_to_gps(
-    world_from_cam: np.ndarray, t_key_s: np.ndarray, gps: Gps, sigma_h_m: np.ndarray, rig: Rig, huber_k: float, gate: float
+    world_from_cam: np.ndarray, t_key_s: np.ndarray, gps: Gps, sigma_h_m: np.ndarray, rig: Rig, huber_k: float, gate: float,
+    with_scale: bool = True,
 ) -> Alignment:
     """Level the model (mean vehicle up -> +z), then fit yaw, scale and translation to the fixes by
     Huber IRLS (sigma from HDOP); fixes beyond ``gate`` sigma end as outliers and get zero weight.
 
     The antenna lever arm is rotated with each pose, and re-applied after the scale is known.
+    ``with_scale`` False keeps the input's scale (already fixed by Doppler speed).
     """
     used = np.flatnonzero((gps.t_s >= t_key_s[0]) & (gps.t_s <= t_key_s[-1]))
     if len(used) < 3:
@@ -177,7 +181,7 @@ def align_to_gps(
     weights, total_scale = 1.0 / sigma**2, 1.0
     for _ in range(12):
         src = antenna_positions(poses, t_key_s, gps.t_s[used], rig)
-        s, rot, t = geometry.similarity_4dof(src, dst, weights)
+        s, rot, t = geometry.similarity_4dof(src, dst, weights, with_scale)
         poses, total_scale = apply_similarity(poses, s, rot, t), total_scale * s
         r = np.linalg.norm((antenna_positions(poses, t_key_s, gps.t_s[used], rig) - dst)[:, :2], axis=1) / sigma
         inlier = r < gate
@@ -209,3 +213,32 @@ def check_direction(alignment: Alignment, gps: Gps, sigma_h_m: np.ndarray, rig: 
             f"the GPS track at {100 * (1 - agree.mean()):.0f}% of moving fixes (reversed or mirrored model)",
         )
 
+
+
+def speed_ratio(world_from_cam: np.ndarray, t_key_s: np.ndarray, gps: Gps, driving_m_s: float):
+    """Fix times and metric-SfM / GPS-Doppler speed ratios at the fixes where the car drives."""
+    t_mid = 0.5 * (t_key_s[1:] + t_key_s[:-1])
+    speed = np.linalg.norm(np.diff(world_from_cam[:, :3, 3], axis=0), axis=1) / np.diff(t_key_s)
+    use = (gps.t_s >= t_mid[0]) & (gps.t_s <= t_mid[-1]) & (np.nan_to_num(gps.speed_m_s) > driving_m_s)
+    return gps.t_s[use], np.interp(gps.t_s[use], t_mid, speed) / gps.speed_m_s[use]
+
+
+def doppler_correction(world_from_cam, t_key_s, gps: Gps, window_s: float, driving_m_s: float) -> np.ndarray:
+    """Per-keyframe scale correction 1 / median(SfM / Doppler speed ratio) over fixes within
+    +-window/2 (at least the nearest three fixes): the unbiased local scale that the road plane,
+    which lags the drift, cannot give. Ones where the log has no speed."""
+    t_fix, ratio = speed_ratio(world_from_cam, t_key_s, gps, driving_m_s)
+    if len(ratio) < 3:
+        return np.ones(len(t_key_s))
+    dist = np.abs(t_key_s[:, None] - t_fix[None, :])
+    near = (dist <= window_s / 2) | (dist <= np.sort(dist, axis=1)[:, 2:3])
+    return 1.0 / np.nanmedian(np.where(near, ratio[None, :], np.nan), axis=1)
+
+
+def speed_scale_scatter(world_from_cam, t_key_s, gps: Gps, driving_m_s: float) -> float | None:
+    """Relative scatter (MAD sigma) of metric SfM speed against GPS Doppler speed while driving:
+    a data-driven sigma for the SfM scale, including the Doppler noise, so it errs large."""
+    _, ratio = speed_ratio(world_from_cam, t_key_s, gps, driving_m_s)
+    if len(ratio) < 5:
+        return None
+    return float(MAD_TO_SIGMA * np.median(np.abs(ratio - np.median(ratio))))

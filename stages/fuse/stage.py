@@ -8,7 +8,7 @@ outlier rejection -> marginals -> fuse/trajectory.csv, .geojson, .gpx.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -24,6 +24,8 @@ from stages.geodesy import EnuFrame
 STAGE = "fuse"
 NO_VIDEO_RATE_HZ = 10.0
 """Output rate when the run has no video frames (GPS-only from a log alone)."""
+KEY_GAP_FACTOR = 3.0
+"""SfM keyframe intervals longer than this many times the median are bridged like gaps."""
 VERTICAL_UERE_RATIO = 2.0
 """Initial vertical/horizontal GPS sigma ratio (re-estimated from the residuals)."""
 
@@ -62,6 +64,8 @@ class FuseConfig:
     """Roll/pitch change per sqrt(s) (suspension motion)."""
     yaw_rad_rt_s: float = 0.5
     """Yaw change per sqrt(s) of the motion prior (loose: SfM or GPS shapes the turns)."""
+    max_yaw_rate_rad_s: float = 1.0
+    """Yaw change per step of the motion prior is at most this rate x dt (road cars turn < 1 rad/s)."""
     abs_tilt_rad: float = 0.05
     """Absolute roll/pitch prior about level (road grades up to ~5%)."""
     course_floor_deg: float = 0.2
@@ -138,11 +142,14 @@ class MetricModel:
     local: scale.LocalScale | None
     alignment: scale.Alignment
 
-    def step_rel_sigma(self, fallback: float) -> np.ndarray:
-        """Relative sigma of each keyframe step's length."""
-        if self.local is None:
-            return np.full(len(self.model.t_s) - 1, fallback)
-        return np.maximum(self.local.rel_sigma[1:], self.local.rel_sigma[:-1])
+    def step_rel_sigma(self, gps: Gps, fallback: float) -> np.ndarray:
+        """Relative sigma of each keyframe step's length: the larger of the road-plane scatter and
+        the scatter against Doppler speed (the fallback without either)."""
+        rel = np.full(len(self.model.t_s) - 1, fallback)
+        if self.local is not None:
+            rel = np.maximum(self.local.rel_sigma[1:], self.local.rel_sigma[:-1])
+        doppler = scale.speed_scale_scatter(self.alignment.world_from_cam, self.model.t_s, gps, standstill.DRIVING_M_S)
+        return rel if doppler is None else np.maximum(rel, doppler) if self.local is not None else np.full_like(rel, doppler)
 
 
 def road_view(cfg: FuseConfig) -> scale.RoadView:
@@ -230,8 +237,13 @@ def forward_prior(node_t_s: np.ndarray, gps: Gps, cfg: FuseConfig, sigma_h_m: fl
     return speed * dt, sigma_v * np.sqrt(dt * gps.period_s)
 
 
-def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig, cfg: FuseConfig) -> list:
-    """Between-keyframe relative vehicle motion of every aligned model, on the matching nodes."""
+def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], gps: Gps, rig: Rig, cfg: FuseConfig) -> list:
+    """Between-keyframe relative vehicle motion of every aligned model, on the matching nodes.
+
+    A scale error persists over about ``scale_window_s``, so each step's sigma is inflated by
+    sqrt(keyframes per window): independent per-step errors then sum to the correlated error
+    of a whole window, sigma_rel x window length, instead of averaging away.
+    """
     cam_from_vehicle = geometry.invert(rig.vehicle_from_cam)
     steps = []
     for m in models:
@@ -239,7 +251,9 @@ def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig, cfg: Fu
         world_from_vehicle = m.alignment.world_from_cam @ cam_from_vehicle
         rel = geometry.invert(world_from_vehicle[:-1]) @ world_from_vehicle[1:]
         length = np.linalg.norm(rel[:, :3, 3], axis=1)
-        sigma_t = np.hypot(m.step_rel_sigma(cfg.sfm_scale_sigma) * length, cfg.sfm_floor_sigma_m)
+        per_window = max(1.0, cfg.scale_window_s / float(np.median(np.diff(m.model.t_s))))
+        rel_sigma = m.step_rel_sigma(gps, cfg.sfm_scale_sigma) * np.sqrt(per_window)
+        sigma_t = np.hypot(rel_sigma * length, cfg.sfm_floor_sigma_m)
         steps += [
             (int(node[k]), int(node[k + 1]), rel[k], cfg.sfm_rotation_sigma_rad, float(sigma_t[k]))
             for k in range(len(rel))
@@ -248,32 +262,54 @@ def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig, cfg: Fu
     return steps
 
 
-def sfm_coverage(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig) -> tuple[np.ndarray, np.ndarray]:
+def sfm_coverage(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """World-from-vehicle of the Sim3-aligned SfM at each node (SE(3)-interpolated between
-    keyframes) and the id of the model covering it (-1: none; the largest model wins overlaps)."""
+    keyframes), the rank of the model covering it (-1: none; the largest model wins overlaps),
+    and whether its keyframe interval is short enough to trust the interpolated translation.
+
+    A keyframe interval longer than KEY_GAP_FACTOR x the model's median is not: parallax-chosen
+    keyframes thin out when the car slows or stops, and a constant twist across a stop is
+    wrong. Its rotation still is (and the interval's end-to-end SfM factor still holds).
+    """
     poses = np.tile(np.eye(4), (len(node_t_s), 1, 1))
     owner = np.full(len(node_t_s), -1)
+    short = np.zeros(len(node_t_s), bool)
     for rank, m in reversed(list(enumerate(models))):
         inside = (node_t_s >= m.model.t_s[0]) & (node_t_s <= m.model.t_s[-1])
+        k = np.clip(np.searchsorted(m.model.t_s, node_t_s, side="right") - 1, 0, len(m.model.t_s) - 2)
+        interval = np.diff(m.model.t_s)
         wfc = geometry.interpolate_poses(m.model.t_s, m.alignment.world_from_cam, node_t_s[inside])
         poses[inside] = wfc @ geometry.invert(rig.vehicle_from_cam)
         owner[inside] = rank
-    return poses, owner
+        short[inside] = interval[k[inside]] <= KEY_GAP_FACTOR * np.median(interval)
+    return poses, owner, short
 
 
-def motion_steps(node_t_s, init: np.ndarray, owner: np.ndarray, forward_m: np.ndarray, models, cfg: FuseConfig):
-    """Motion prior per node pair: the SfM-interpolated relative motion inside a model (rotation
-    sigma of one keyframe step, scaled by sqrt of the step's share of it), identity rotation and no
-    sideways or vertical motion outside; the forward translation is always the GPS-speed step."""
+def motion_steps(node_t_s, init, owner, short, forward_m, forward_sigma_m, models, gps, cfg: FuseConfig):
+    """Motion prior per node pair. Inside a model: the SfM relative rotation interpolated between
+    keyframes (sigma of one keyframe step scaled by sqrt of the step's share), and within short
+    keyframe intervals its translation too (forward sigma that of the model's scale). Elsewhere:
+    identity rotation, and no sideways or vertical motion with the forward step from GPS speed."""
     dt = np.diff(node_t_s)
-    steps = geometry.invert(init[:-1]) @ init[1:]
-    inside = (owner[:-1] >= 0) & (owner[:-1] == owner[1:])
-    steps[~inside] = np.eye(4)
+    sfm_rel = geometry.invert(init[:-1]) @ init[1:]
+    rotating = (owner[:-1] >= 0) & (owner[:-1] == owner[1:])
+    moving = rotating & short[:-1] & short[1:]
+    steps = geometry.pose(np.where(rotating[:, None, None], sfm_rel[:, :3, :3], np.eye(3)), np.zeros((len(dt), 3)))
     steps[:, 0, 3] = forward_m
-    key_dt = np.median(np.concatenate([np.diff(m.model.t_s) for m in models])) if models else 1.0
-    rot_sigma = np.column_stack([cfg.tilt_rad_rt_s * np.sqrt(dt)] * 2 + [cfg.yaw_rad_rt_s * np.sqrt(dt)])
-    rot_sigma[inside] = cfg.sfm_rotation_sigma_rad * np.sqrt(dt[inside] / key_dt)[:, None]
-    return steps, rot_sigma
+    steps[moving, :3, 3] = sfm_rel[moving, :3, 3]
+    sigma_fwd = forward_sigma_m.copy()
+    # yaw as a random walk, but never faster per step than a car turns (the walk is loose over
+    # seconds, so GPS shapes turns, and tight over a frame, so a sliding car does not spin)
+    yaw_sigma = np.minimum(cfg.yaw_rad_rt_s * np.sqrt(dt), cfg.max_yaw_rate_rad_s * dt)
+    rot_sigma = np.column_stack([cfg.tilt_rad_rt_s * np.sqrt(dt)] * 2 + [yaw_sigma])
+    for rank, m in enumerate(models):
+        key_dt = float(np.median(np.diff(m.model.t_s)))
+        own = rotating & (owner[:-1] == rank)
+        rot_sigma[own] = cfg.sfm_rotation_sigma_rad * np.sqrt(dt[own] / key_dt)[:, None]
+        own &= moving
+        rel = float(np.median(m.step_rel_sigma(gps, cfg.sfm_scale_sigma))) * np.sqrt(max(1.0, cfg.scale_window_s / key_dt))
+        sigma_fwd[own] = np.hypot(rel * np.abs(steps[own, 0, 3]), cfg.sfm_floor_sigma_m * np.sqrt(dt[own] / key_dt))
+    return steps, rot_sigma, sigma_fwd
 
 
 def nearest(sorted_t_s: np.ndarray, t_s: np.ndarray) -> np.ndarray:
@@ -311,6 +347,7 @@ def prepare_models(inputs: FuseInputs, cfg: FuseConfig, warnings: list[str]):
 
 
 def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarray, path, warnings) -> list[MetricModel]:
+    """Per model: Sim3 to GPS, Doppler local-scale correction, Sim3 again; direction checked."""
     out = []
     for model, poses, local in metric:
         try:
@@ -319,6 +356,13 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
             warnings.append(f"SfM model {model.model_id} overlaps fewer than three GPS fixes; not used")
             continue
         scale.check_direction(alignment, gps, sigma_h0, rig, path)
+        window_s = max(cfg.scale_window_s, 3 * gps.period_s)
+        correction = scale.doppler_correction(alignment.world_from_cam, model.t_s, gps, window_s, standstill.DRIVING_M_S)
+        corrected = scale.rescale(replace(model, world_from_cam=alignment.world_from_cam), correction)
+        doppler = bool(np.any(correction != 1.0))
+        alignment = scale.align_to_gps(
+            corrected, model.t_s, gps, sigma_h0, rig, cfg.huber_k, cfg.outlier_gate_sigma, with_scale=not doppler
+        )
         out.append(MetricModel(model, local, alignment))
     return out
 
@@ -354,7 +398,9 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     coverage = sum(m.duration_s for m, _, _ in metric) / max(duration_s, 1e-9)
     sync = sync_clock(inputs, [(m, p) for m, p, _ in metric], cfg)
     gps_all = inputs.gps.shifted(sync.offset_s)
-    inside = (gps_all.t_s >= out_t[0]) & (gps_all.t_s <= out_t[-1])
+    # fixes up to one period beyond the video still anchor its first and last frames
+    period_s = inputs.gps.period_s
+    inside = (gps_all.t_s >= out_t[0] - period_s) & (gps_all.t_s <= out_t[-1] + period_s)
     if inside.sum() < 2:
         raise InputError(run.path("ingest", "gps.csv"), "fewer than two GPS fixes within the video after time sync")
     gps = gps_all.take(inside)
@@ -371,16 +417,16 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
 
     nodes, out_node, gps_node = node_times(out_t, gps.t_s)
     still_frame, spans, thresholds = standstill.still_frames(nodes, gps, inputs.flow, cfg.standstill_floor_m_s, cfg.standstill_min_s)
-    sfm_poses, owner = sfm_coverage(nodes, models, inputs.rig)
+    sfm_poses, owner, short = sfm_coverage(nodes, models, inputs.rig)
     init = np.where((owner >= 0)[:, None, None], sfm_poses, gps_initial(nodes, gps, inputs.rig))
     forward_m, forward_sigma_m = forward_prior(nodes, gps, cfg, float(np.median(sigma_h0)))
-    steps, step_rot_sigma = motion_steps(nodes, init, owner, forward_m, models, cfg)
     yaw_prior, yaw_sigma = course_headings(nodes, gps_node, gps, init, inputs.rig, np.radians(cfg.course_floor_deg))
+    steps, step_rot_sigma, forward_sigma_m = motion_steps(nodes, init, owner, short, forward_m, forward_sigma_m, models, gps, cfg)
     prior = graph.MotionPrior(cfg.lateral_m_rt_s, cfg.vertical_m_rt_s, cfg.tilt_rad_rt_s, cfg.yaw_rad_rt_s, cfg.abs_tilt_rad)
     problem = graph.Problem(
         nodes, init, steps, step_rot_sigma, forward_sigma_m, still_frame[1:] & still_frame[:-1],
         yaw_prior, np.full(len(nodes), yaw_sigma), gps_node, gps.enu_m, gps.hdop,
-        inputs.rig.antenna_m, prior, sfm_steps(nodes, models, inputs.rig, cfg),
+        inputs.rig.antenna_m, prior, sfm_steps(nodes, models, gps, inputs.rig, cfg),
     )  # fmt: skip
     uere0 = (cfg.gps_uere_m, VERTICAL_UERE_RATIO * cfg.gps_uere_m)
     solution = graph.solve(problem, uere0, cfg.huber_k, cfg.outlier_gate_sigma, cfg.max_rounds)
@@ -427,6 +473,6 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
 def sim3_trajectory(models: list[MetricModel], t_s: np.ndarray, rig: Rig) -> dict:
     """The SfM + Sim3-only baseline (no graph): aligned keyframes interpolated on SE(3) to ``t_s``,
     NaN where no model covers a time. Speed from the same central differences as the fused output."""
-    poses, owner = sfm_coverage(t_s, models, rig)
+    poses, owner, _ = sfm_coverage(t_s, models, rig)
     poses[owner < 0] = np.nan
     return output_table(t_s, poses, np.full(len(t_s), np.nan))

@@ -33,14 +33,15 @@ class SfmFaults:
 
 
 def keyframes(t_s: np.ndarray, world_from_cam: np.ndarray, spacing_m: float) -> np.ndarray:
-    """Indices of keyframes: the first frame, then each frame ``spacing_m`` from the last keyframe."""
+    """Indices of keyframes: the first frame, each frame ``spacing_m`` from the last keyframe, and
+    the last frame (mapping registers the clip's end)."""
     centres = world_from_cam[:, :3, 3]
     keep, last = [0], centres[0]
     for i in range(1, len(t_s)):
         if np.linalg.norm(centres[i] - last) >= spacing_m:
             keep.append(i)
             last = centres[i]
-    return np.array(keep)
+    return np.unique(keep + [len(t_s) - 1])
 
 
 def drifting(t_s: np.ndarray, world_from_cam: np.ndarray, faults: SfmFaults, rng) -> tuple[np.ndarray, np.ndarray]:
