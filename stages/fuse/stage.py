@@ -74,6 +74,8 @@ class FuseConfig:
     """Standstill speed threshold never goes below this, whatever the measured speed noise."""
     standstill_min_s: float = 0.5
     """Shorter still spans get no zero-motion factors (a car does not stop for a blink)."""
+    standstill_margin_s: float = 0.3
+    """Still spans are shrunk by this at both ends: a car creeping off at < 0.3 m/s looks still to Doppler."""
     max_time_offset_s: float = 5.0
     """Time sync searches GPS clock offsets within +- this (ingest's GPS margin)."""
     time_step_s: float = 0.01
@@ -416,7 +418,9 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     )  # fmt: skip
 
     nodes, out_node, gps_node = node_times(out_t, gps.t_s)
-    still_frame, spans, thresholds = standstill.still_frames(nodes, gps, inputs.flow, cfg.standstill_floor_m_s, cfg.standstill_min_s)
+    still_frame, spans, thresholds = standstill.still_frames(
+        nodes, gps, inputs.flow, cfg.standstill_floor_m_s, cfg.standstill_min_s, cfg.standstill_margin_s
+    )
     sfm_poses, owner, short = sfm_coverage(nodes, models, inputs.rig)
     init = np.where((owner >= 0)[:, None, None], sfm_poses, gps_initial(nodes, gps, inputs.rig))
     forward_m, forward_sigma_m = forward_prior(nodes, gps, cfg, float(np.median(sigma_h0)))

@@ -31,11 +31,12 @@ def spans_of(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
     return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
 
 
-def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: float, min_span_s: float):
+def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: float, min_span_s: float, margin_s: float):
     """Per-frame standstill mask, its spans, and the thresholds used.
 
     A frame is still when it lies between two consecutive still fixes (speed below threshold),
-    so a span ends at the last still fix before the car moves: conservative by construction.
+    so a span ends at the last still fix before the car moves; each span is then shrunk by
+    ``margin_s`` at both ends, where a creeping car's Doppler speed is within the noise.
     With flow, its frames must also be below the flow threshold.
     """
     speed = gps.speed_m_s
@@ -50,7 +51,7 @@ def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: 
     if flow is not None:
         flow_px, flow_still = flow_threshold(frame_t_s, gps, flow, threshold)
         still &= flow_still
-    spans = [s for s in spans_of(still, frame_t_s) if s[1] - s[0] >= min_span_s]
+    spans = [(a + margin_s, b - margin_s) for a, b in spans_of(still, frame_t_s) if b - a - 2 * margin_s >= min_span_s]
     keep = np.zeros_like(still)
     for a, b in spans:
         keep |= (frame_t_s >= a) & (frame_t_s <= b)
