@@ -22,7 +22,7 @@ from stages.simulate.presets import PRESETS  # noqa: E402
 
 CV_FROM_MJ_CAM = np.diag([1.0, -1.0, -1.0])
 """MuJoCo cameras look along -z with +y up; OpenCV along +z with +y down."""
-VIDEO_CRF = 26
+VIDEO_CRF = 22
 OPTICS_BLUR_PX = 0.6
 """Gaussian sigma of the lens softness applied to every render; it also tames the aliasing of
 the un-multisampled render (llvmpipe makes shadows and MSAA cost 3-5x, so both are off and
