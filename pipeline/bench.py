@@ -20,7 +20,9 @@ from pipeline.runner import prepare_run, run_stage
 from pipeline.config import stage_config_from
 from stages.artifacts import Run, write_json
 from stages.errors import InputError
+from stages.ground_truth import camera_truth
 from stages.gps import read_gps
+from stages.sfm import pose_errors
 
 SAMPLE_VIDEOS = Path(__file__).resolve().parents[1] / "sample_videos"
 
@@ -54,20 +56,53 @@ def bench_ingest(clip: Path, run: Run) -> dict:
     }
 
 
-SECTIONS: dict[str, Callable[[Path, Run], dict]] = {"ingest": bench_ingest}
+def bench_track(clip: Path, run: Run) -> dict:
+    """KLT throughput (tracking alone and the whole stage with decoding) and track quality."""
+    run_stage(run, BY_NAME["track"], BY_NAME["track"].config(), True, lambda line: None)
+    stats = run.read_json("track", "stats.json")
+    keys = ("klt_frames_per_s", "stage_frames_per_s", "features_mean", "mean_track_length_frames", "fb_rejected_fraction")
+    return {k: stats[k] for k in keys}
+
+
+SFM_VARIANTS = [("klt", "incremental"), ("klt", "global"), ("sift", "incremental"), ("sift", "global")]
+
+
+def bench_sfm(clip: Path, run: Run) -> dict:
+    """Seconds per keyframe and accuracy against the camera ground truth, per matcher and mapper."""
+    truth = camera_truth(clip).world_from_cam
+    figures = {}
+    for matcher, mapper in SFM_VARIANTS:
+        config = BY_NAME["sfm"].config(matcher=matcher, mapper=mapper)
+        run_stage(run, BY_NAME["sfm"], config, True, lambda line: None)
+        stats = run.read_json("sfm", "stats.json")
+        error = pose_errors(run.read_table("sfm", "poses.csv"), truth)
+        figures[f"{matcher}_{mapper}"] = {
+            "keyframes": stats["keyframes"],
+            "registered_fraction": stats["registered_fraction"],
+            "s_per_keyframe": stats["seconds_per_keyframe"],
+            "centre_rms_pct_path": 100 * error.centre_rms_fraction_of_path,
+            "rotation_rms_deg": error.rotation_rms_deg,
+        }
+    return {f"{variant}.{k}": v for variant, row in figures.items() for k, v in row.items()}
+
+
+SECTIONS: dict[str, Callable[[Path, Run], dict]] = {"ingest": bench_ingest, "track": bench_track, "sfm": bench_sfm}
 
 
 def format_table(rows: dict[str, dict[str, dict]]) -> str:
+    """One block per section: a line per figure, a column per clip."""
+    clips = list(rows)
     lines = []
     for section in SECTIONS:
-        columns = sorted({k for clip in rows.values() for k in clip.get(section, {})})
-        if not columns:
+        figures = list(dict.fromkeys(k for clip in clips for k in rows[clip].get(section, {})))
+        if not figures:
             continue
+        width = max(len(f) for f in figures)
         lines.append(f"== {section}")
-        lines.append("  ".join(["clip".ljust(14)] + [c.rjust(max(10, len(c))) for c in columns]))
-        for clip, sections in rows.items():
-            cells = [_cell(sections.get(section, {}).get(c)).rjust(max(10, len(c))) for c in columns]
-            lines.append("  ".join([clip.ljust(14)] + cells))
+        lines.append("  ".join(["figure".ljust(width)] + [c.rjust(14) for c in clips]))
+        for figure in figures:
+            cells = [_cell(rows[c].get(section, {}).get(figure)).rjust(14) for c in clips]
+            lines.append("  ".join([figure.ljust(width)] + cells))
     return "\n".join(lines)
 
 

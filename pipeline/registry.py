@@ -6,6 +6,8 @@ from typing import Any, Callable
 
 from stages import ingest, sfm, track
 from stages.artifacts import Run
+from stages.fuse import stage as fuse
+from stages.simulate import stage as simulate
 
 
 @dataclass(frozen=True)
@@ -14,14 +16,18 @@ class StageSpec:
     run: Callable[[Run, Any], Any]
     config: type
     reads: tuple[str, ...]
-    """Earlier stages whose artifacts this stage reads."""
+    """Earlier stages whose artifacts this stage may read (their fingerprints are part of its own)."""
     summary: str
+    needs_video: bool = False
+    """Skipped (not applicable) for a scene without video: fuse then runs on GPS alone."""
 
 
 STAGES: tuple[StageSpec, ...] = (
     StageSpec("ingest", ingest.run, ingest.IngestConfig, (), "frame table, GPS on video time in ENU, camera"),
-    StageSpec("track", track.run, track.TrackConfig, ("ingest",), "KLT feature tracks with forward-backward check"),
-    StageSpec("sfm", sfm.run, sfm.SfmConfig, ("ingest", "track"), "COLMAP structure from motion on keyframes"),
+    StageSpec("track", track.run, track.TrackConfig, ("ingest",), "KLT feature tracks with forward-backward check", True),
+    StageSpec("sfm", sfm.run, sfm.SfmConfig, ("ingest", "track"), "COLMAP structure from motion on keyframes", True),
+    StageSpec("fuse", fuse.run, fuse.FuseConfig, ("ingest", "track", "sfm"), "GTSAM smoother of SfM + GPS: metric trajectory"),
+    StageSpec("simulate", simulate.run, simulate.SimulateConfig, ("ingest", "fuse"), "MuJoCo replay with the PD servo"),
 )
 BY_NAME = {s.name: s for s in STAGES}
 

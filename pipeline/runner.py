@@ -1,6 +1,8 @@
 """Running stages on a run folder: skip what is unchanged, stage outputs atomically, record it."""
 from __future__ import annotations
 
+import inspect
+import shutil
 import time
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
@@ -39,10 +41,17 @@ def prepare_run(clip_or_scene: Path, out: Path, quiet: bool) -> Run:
     return run
 
 
+def stage_code_hash(spec: StageSpec) -> str:
+    """sha256 over the stage's source: its module, or every module of its package."""
+    source = Path(inspect.getsourcefile(spec.run))
+    files = sorted(source.parent.rglob("*.py")) if source.parent.name != "stages" else [source]
+    return fingerprint([sha256_file(f) for f in files])
+
+
 def stage_fingerprint(manifest: Manifest, spec: StageSpec, config) -> str:
     upstream = {name: manifest.stage(name).get("fingerprint") for name in spec.reads}
     inputs = {k: v["sha256"] for k, v in manifest.data.get("inputs", {}).items()}
-    return fingerprint(manifest.data.get("reenact"), spec.name, config, inputs, upstream)
+    return fingerprint(manifest.data.get("reenact"), stage_code_hash(spec), spec.name, config, inputs, upstream)
 
 
 def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report) -> str:
@@ -55,9 +64,6 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report) ->
     if not force and previous.get("status") == "done" and previous.get("fingerprint") == key and (run.root / spec.name).is_dir():
         report(f"{spec.name}: unchanged, skipped (use --force to redo)")
         return "skipped"
-    for name in spec.reads:
-        if manifest.stage(name).get("status") != "done":
-            raise InputError(run.root, f"stage '{spec.name}' needs the '{name}' stage's artifacts; run it first")
     manifest.set_stage(spec.name, status="running", fingerprint=key, started_utc=now_utc())
     start = time.perf_counter()
     try:
@@ -67,6 +73,7 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report) ->
             stats = {**(asdict(result) if is_dataclass(result) else dict(result or {})), "wall_time_s": wall_time_s}
             run.write_json(spec.name, "stats.json", stats)
     except BaseException as exc:
+        shutil.rmtree(run.root / spec.name, ignore_errors=True)  # no stale folder of an older run
         manifest.set_stage(spec.name, status="failed", fingerprint=key, error=str(exc) or type(exc).__name__, finished_utc=now_utc())
         raise
     manifest.set_stage(
@@ -79,7 +86,12 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report) ->
 def run_pipeline(clip_or_scene: Path, out: Path, until: str | None, force: bool, quiet: bool, report: Report) -> Run:
     run = prepare_run(clip_or_scene, out, quiet)
     manifest = Manifest(run)
+    has_video = run.scene().video is not None
     for spec in stages_until(until):
+        if spec.needs_video and not has_video:
+            manifest.set_stage(spec.name, status="not_applicable", reason="the scene has no video")
+            report(f"{spec.name}: not applicable (the scene has no video)")
+            continue
         config = stage_config_from(spec.name, manifest.data["config"][spec.name], run.root / Run.MANIFEST)
         run_stage(run, spec, config, force, report)
     return run

@@ -123,7 +123,8 @@ class KltTracker:
         return row * self.cfg.grid_cols + col
 
     def _reseed(self, gray: np.ndarray) -> None:
-        """Add the best new corners, per grid cell up to its share, away from existing tracks."""
+        """Add the best new corners away from existing tracks: first each grid cell up to its
+        share, then, for cells with too little texture to fill theirs, the best of the rest."""
         found = cv2.goodFeaturesToTrack(
             gray, self.cfg.max_features * 2, self.cfg.quality_level, self.cfg.min_distance_px, mask=self.detect_mask
         )
@@ -133,14 +134,14 @@ class KltTracker:
         if len(self.points):
             distance, _ = cKDTree(self.points).query(candidates, distance_upper_bound=self.cfg.min_distance_px)
             candidates = candidates[~np.isfinite(distance)]
-        quota = self.cfg.max_features // self.cells
-        room = quota - np.bincount(self._cell(self.points), minlength=self.cells)
+        room = self.cfg.max_features // self.cells - np.bincount(self._cell(self.points), minlength=self.cells)
         cell = self._cell(candidates)
         order = np.argsort(cell, kind="stable")
-        first_of_cell = np.searchsorted(cell[order], cell[order])
         rank = np.empty(len(cell), int)
-        rank[order] = np.arange(len(cell)) - first_of_cell
-        new = candidates[rank < room[cell]]
+        rank[order] = np.arange(len(cell)) - np.searchsorted(cell[order], cell[order])
+        in_share = rank < room[cell]
+        spare = max(self.cfg.max_features - len(self.points) - int(in_share.sum()), 0)
+        new = np.vstack([candidates[in_share], candidates[~in_share][:spare]])
         self.points = np.vstack([self.points, new]).astype(np.float32)
         self.ids = np.concatenate([self.ids, np.arange(self.next_id, self.next_id + len(new))])
         self.next_id += len(new)

@@ -33,7 +33,7 @@ def test_help_is_available_everywhere(command):
 def test_run_writes_the_ingest_artifacts_and_the_manifest(make_clip, tmp_path):
     clip = make_clip()
     out = tmp_path / "run"
-    result = reenact("--quiet", "run", clip, "--out", out)
+    result = reenact("--quiet", "run", clip, "--out", out, "--until", "ingest")
     assert result.exit_code == 0, result.output
     for name in ("frames.csv", "gps.csv", "origin.json", "camera.json", "stats.json"):
         assert (out / "ingest" / name).is_file()
@@ -46,30 +46,30 @@ def test_run_writes_the_ingest_artifacts_and_the_manifest(make_clip, tmp_path):
 
 def test_second_run_skips_unchanged_stages_and_force_redoes_them(make_clip, tmp_path):
     clip, out = make_clip(), tmp_path / "run"
-    assert reenact("run", clip, "--out", out).exit_code == 0
-    again = reenact("run", clip, "--out", out)
+    assert reenact("run", clip, "--out", out, "--until", "ingest").exit_code == 0
+    again = reenact("run", clip, "--out", out, "--until", "ingest")
     assert "ingest: unchanged, skipped" in again.output
-    forced = reenact("run", clip, "--out", out, "--force")
+    forced = reenact("run", clip, "--out", out, "--until", "ingest", "--force")
     assert "ingest: done" in forced.output
 
 
 def test_changed_input_reruns_the_stage(make_clip, tmp_path):
     clip, out = make_clip(), tmp_path / "run"
-    assert reenact("run", clip, "--out", out).exit_code == 0
+    assert reenact("run", clip, "--out", out, "--until", "ingest").exit_code == 0
     with (clip / "gps.nmea").open("a") as f:
         f.write("$GPGSV,1,1,00*79\n")
-    assert "ingest: done" in reenact("run", clip, "--out", out).output
+    assert "ingest: done" in reenact("run", clip, "--out", out, "--until", "ingest").output
 
 
 def test_stage_runs_alone_with_overrides_recorded(make_clip, tmp_path):
     clip, out = make_clip(), tmp_path / "run"
-    assert reenact("run", clip, "--out", out).exit_code == 0
+    assert reenact("run", clip, "--out", out, "--until", "ingest").exit_code == 0
     result = reenact("stage", "ingest", out, "--set", "gps_margin_s=0")
     assert result.exit_code == 0, result.output
     manifest = json.loads((out / "run.json").read_text())
     assert manifest["config"]["ingest"]["gps_margin_s"] == 0.0
     stats = json.loads((out / "ingest" / "stats.json").read_text())
-    assert stats["gps_outside_video"] == 4  # the fixes at -1.0, -0.5 and after the last frame
+    assert stats["gps_outside_video"] == 4  # the fixes at -1.0 and -0.5 s, and at 1.0 and 1.5 s after the 0.97 s clip
 
 
 def test_console_script_is_installed():
