@@ -44,6 +44,9 @@ class FuseConfig:
     """Relative sigma of SfM step lengths where no road plane measures the local scale."""
     sfm_floor_sigma_m: float = 0.005
     """Smallest translation sigma of an SfM keyframe step (triangulation noise floor)."""
+    sim3_max_rms_sigma: float = 2.0
+    """A model whose Sim3 fit leaves a horizontal RMS above this many GPS sigmas is not used
+    (a flipped or twisted reconstruction; a good one leaves about one sigma)."""
     min_sfm_coverage: float = 0.3
     """Below this fraction of the clip covered by SfM models, fuse runs GPS-only."""
     scale_window_s: float = 2.0
@@ -327,6 +330,9 @@ def node_times(out_t_s: np.ndarray, gps_t_s: np.ndarray) -> tuple[np.ndarray, np
     return nodes, nearest(nodes, out_t_s), nearest(nodes, gps_t_s)
 
 
+TRAJECTORY_COLUMNS = ("t_s", "x", "y", "z", "yaw", "pitch", "roll", "speed", "sigma_xy")
+
+
 def output_table(t_s: np.ndarray, poses: np.ndarray, sigma_xy_m: np.ndarray) -> dict:
     ypr = geometry.yaw_pitch_roll(poses[:, :3, :3])
     xyz = poses[:, :3, 3]
@@ -337,8 +343,8 @@ def output_table(t_s: np.ndarray, poses: np.ndarray, sigma_xy_m: np.ndarray) -> 
     }  # fmt: skip
 
 
-def prepare_models(inputs: FuseInputs, cfg: FuseConfig, warnings: list[str]):
-    """Metric poses of each model that overlaps enough GPS; models too short are dropped."""
+def prepare_models(inputs: FuseInputs, cfg: FuseConfig):
+    """Metric poses (road-plane or rough scale) of each model that spans some time."""
     metric = []
     for model in inputs.models:
         if model.duration_s <= 0:
@@ -365,11 +371,19 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
         alignment = scale.align_to_gps(
             corrected, model.t_s, gps, sigma_h0, rig, cfg.huber_k, cfg.outlier_gate_sigma, with_scale=not doppler
         )
+        rms_m = float(np.sqrt(np.mean(alignment.residual_m[alignment.inlier] ** 2)))
+        inlier_fraction = float(alignment.inlier.mean())
+        if inlier_fraction < 0.5 or rms_m > cfg.sim3_max_rms_sigma * float(np.median(sigma_h0[alignment.gps_used])):
+            warnings.append(
+                f"SfM model {model.model_id} disagrees with GPS (Sim3 RMS {rms_m:.1f} m, {100 * inlier_fraction:.0f}% "
+                "of fixes inliers): a degenerate reconstruction; not used"
+            )
+            continue
         out.append(MetricModel(model, local, alignment))
     return out
 
 
-def model_stats(m: MetricModel, metric_poses_m: np.ndarray) -> ModelStats:
+def model_stats(m: MetricModel) -> ModelStats:
     raw = np.linalg.norm(np.diff(m.model.world_from_cam[:, :3, 3], axis=0), axis=1)
     metric = np.linalg.norm(np.diff(m.alignment.world_from_cam[:, :3, 3], axis=0), axis=1)
     moving = raw > 1e-9
@@ -387,17 +401,30 @@ def model_stats(m: MetricModel, metric_poses_m: np.ndarray) -> ModelStats:
     )
 
 
-def run(run: Run, cfg: FuseConfig) -> FuseResult:
-    start = time.perf_counter()
+@dataclass(frozen=True)
+class Prepared:
+    """Inputs after time sync and per-model scaling and alignment: what the graph is built from."""
+
+    inputs: FuseInputs
+    out_t_s: np.ndarray
+    gps: Gps
+    gps_outside: int
+    sync: timesync.TimeSync
+    coverage: float
+    models: list[MetricModel]
+    mode: str
+    reason: str
+    warnings: list[str]
+
+
+def prepare(run: Run, cfg: FuseConfig) -> Prepared:
     inputs = read_inputs(run)
     warnings: list[str] = []
     out_t = inputs.frame_t_s
     if len(out_t) == 0:
         out_t = np.arange(inputs.gps.t_s[0], inputs.gps.t_s[-1], 1.0 / NO_VIDEO_RATE_HZ)
-    duration_s = float(out_t[-1] - out_t[0])
-
-    metric = prepare_models(inputs, cfg, warnings)
-    coverage = sum(m.duration_s for m, _, _ in metric) / max(duration_s, 1e-9)
+    metric = prepare_models(inputs, cfg)
+    coverage = sum(m.duration_s for m, _, _ in metric) / max(float(out_t[-1] - out_t[0]), 1e-9)
     sync = sync_clock(inputs, [(m, p) for m, p, _ in metric], cfg)
     gps_all = inputs.gps.shifted(sync.offset_s)
     # fixes up to one period beyond the video still anchor its first and last frames
@@ -406,17 +433,25 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     if inside.sum() < 2:
         raise InputError(run.path("ingest", "gps.csv"), "fewer than two GPS fixes within the video after time sync")
     gps = gps_all.take(inside)
-    sigma_h0 = cfg.gps_uere_m * gps.hdop
-
     use_sfm = coverage >= cfg.min_sfm_coverage
+    sigma_h0 = cfg.gps_uere_m * gps.hdop
     models = align_models(metric, gps, inputs.rig, cfg, sigma_h0, run.path("sfm", "poses.csv"), warnings) if use_sfm else []
-    mode = "fused" if models else "gps_only"
     reason = (
         "SfM and GPS fused" if models
         else "no SfM poses" if not inputs.models
+        else "no SfM model agrees with GPS" if use_sfm
         else f"SfM covers {100 * coverage:.0f}% of the clip (< {100 * cfg.min_sfm_coverage:.0f}%)"
     )  # fmt: skip
+    return Prepared(
+        inputs, out_t, gps, int((~inside).sum()), sync, coverage, models, "fused" if models else "gps_only", reason, warnings
+    )
 
+
+def run(run: Run, cfg: FuseConfig) -> FuseResult:
+    start = time.perf_counter()
+    prep = prepare(run, cfg)
+    inputs, out_t, gps, models, sync = prep.inputs, prep.out_t_s, prep.gps, prep.models, prep.sync
+    sigma_h0 = cfg.gps_uere_m * gps.hdop
     nodes, out_node, gps_node = node_times(out_t, gps.t_s)
     still_frame, spans, thresholds = standstill.still_frames(
         nodes, gps, inputs.flow, cfg.standstill_floor_m_s, cfg.standstill_min_s, cfg.standstill_margin_s
@@ -440,16 +475,16 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     origin = run.read_json("ingest", "origin.json")
     with run.writing(STAGE) as folder:
         run.write_table(STAGE, "trajectory.csv", table)
-        write_maps(folder, EnuFrame(origin["lat"], origin["lon"], origin["alt"]), table, {"mode": mode})
+        write_maps(folder, EnuFrame(origin["lat"], origin["lon"], origin["alt"]), table, {"mode": prep.mode})
 
-    stats = [model_stats(m, m.alignment.world_from_cam) for m in models]
+    stats = [model_stats(m) for m in models]
     return FuseResult(
-        mode=mode,
-        mode_reason=reason,
+        mode=prep.mode,
+        mode_reason=prep.reason,
         frames=len(inputs.frame_t_s),
         nodes=len(nodes),
         gps_fixes=len(gps),
-        gps_outside_video=int((~inside).sum()),
+        gps_outside_video=prep.gps_outside,
         gps_outliers=int((~solution.gps_inlier).sum()),
         gps_outlier_t_s=[float(t) for t in gps.t_s[~solution.gps_inlier]],
         gps_gaps=gps_gaps(gps),
@@ -458,7 +493,7 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
         time_sync=sync.method,
         time_offset_s=sync.offset_s,
         time_offset_sigma_s=sync.sigma_s,
-        sfm_coverage=float(min(coverage, 1.0)),
+        sfm_coverage=float(min(prep.coverage, 1.0)),
         sfm_models=stats,
         scale=stats[0].metres_per_unit if stats else None,
         scale_drift=stats[0].scale_drift if stats else None,
@@ -470,13 +505,20 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
         sigma_xy_median_m=float(np.median(sigma)),
         sigma_xy_max_m=float(np.max(sigma)),
         wall_s=time.perf_counter() - start,
-        warnings=warnings,
+        warnings=prep.warnings,
     )
 
 
-def sim3_trajectory(models: list[MetricModel], t_s: np.ndarray, rig: Rig) -> dict:
-    """The SfM + Sim3-only baseline (no graph): aligned keyframes interpolated on SE(3) to ``t_s``,
-    NaN where no model covers a time. Speed from the same central differences as the fused output."""
-    poses, owner, _ = sfm_coverage(t_s, models, rig)
-    poses[owner < 0] = np.nan
-    return output_table(t_s, poses, np.full(len(t_s), np.nan))
+def sim3_trajectory(run: Run, cfg: FuseConfig) -> dict:
+    """The SfM + Sim3-only baseline (no graph): the scaled, aligned keyframes interpolated on
+    SE(3) to the frames, NaN where no model covers one; speed by the same central differences."""
+    prep = prepare(run, cfg)
+    t_s = prep.out_t_s
+    poses, owner, _ = sfm_coverage(t_s, prep.models, prep.inputs.rig)
+    covered = owner >= 0
+    table = {k: np.full(len(t_s), np.nan) for k in TRAJECTORY_COLUMNS}
+    table["t_s"] = t_s
+    if covered.sum() >= 2:
+        for k, v in output_table(t_s[covered], poses[covered], np.full(covered.sum(), np.nan)).items():
+            table[k][covered] = v
+    return table

@@ -1,0 +1,66 @@
+"""Fuse benchmark section: per clip, trajectory errors against ground truth for GPS only,
+SfM + Sim3 only and fused, plus fusion wall time (``reenact bench`` adds it as a section).
+
+Uses the run's real ``sfm/`` when the sfm stage wrote it, else synthetic SfM made from the
+clip's camera ground truth (labelled ``sfm_source``); both variants run in sub-folders of the
+run so the run's own artifacts are left as they are.
+"""
+from __future__ import annotations
+
+import shutil
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+from stages import metrics
+from stages.artifacts import Run
+from stages.fuse.stage import FuseConfig, run as fuse, sim3_trajectory
+from stages.fuse.synthetic import SfmFaults, write_synthetic_sfm
+from stages.ground_truth import camera_truth, vehicle_truth
+
+
+def _copy_stages(run: Run, root: Path, stages: tuple[str, ...]) -> Run:
+    shutil.rmtree(root, ignore_errors=True)
+    for stage in stages:
+        if (run.root / stage).is_dir():
+            shutil.copytree(run.root / stage, root / stage)
+    return Run(root, quiet=True)
+
+
+def _errors(table: dict, truth: dict) -> dict:
+    finite = np.isfinite(table["x"])
+    if finite.sum() < 2:
+        return {}
+    errors = metrics.trajectory_errors({k: np.asarray(v)[finite] for k, v in table.items()}, truth)
+    return {k: v for k, v in asdict(errors).items() if k != "rpe_step_s"}
+
+
+def bench(clip_dir: Path, run: Run) -> dict:
+    """ATE, RPE(1 s), yaw RMS and speed RMS per method, fusion wall time, outliers and time sync."""
+    cfg = FuseConfig()
+    t = vehicle_truth(clip_dir)
+    truth = {"t_s": t.t_s, "x": t.x, "y": t.y, "yaw": t.yaw, "speed": t.speed}
+    work = run.root / ".fuse_bench"
+    gps_run = _copy_stages(run, work / "gps_only", ("ingest", "track"))
+    sfm_run = _copy_stages(run, work / "fused", ("ingest", "track", "sfm"))
+    source = "real" if sfm_run.has("sfm", "poses.csv") else "synthetic"
+    if source == "synthetic":
+        camera = camera_truth(clip_dir)
+        vehicle_from_cam = np.asarray(sfm_run.read_json("ingest", "camera.json")["vehicle_from_cam"])
+        write_synthetic_sfm(sfm_run, camera.t_s, camera.world_from_cam, vehicle_from_cam, SfmFaults(), seed=1)
+    fuse(gps_run, cfg)
+    started = time.perf_counter()
+    result = fuse(sfm_run, cfg)
+    wall_s = time.perf_counter() - started
+    out = {"sfm_source": source, "mode": result.mode, "fuse_wall_s": wall_s, "gps_outliers": result.gps_outliers,
+           "time_offset_s": result.time_offset_s, "scale_drift": result.scale_drift}  # fmt: skip
+    methods = {
+        "gps": gps_run.read_table("fuse", "trajectory.csv"),
+        "sim3": sim3_trajectory(sfm_run, cfg),
+        "fused": sfm_run.read_table("fuse", "trajectory.csv"),
+    }
+    for name, table in methods.items():
+        out.update({f"{name}_{k}": v for k, v in _errors(table, truth).items()})
+    return out
