@@ -51,3 +51,16 @@ def test_invert_and_euler_angles():
     np.testing.assert_allclose(poses @ g.invert(poses), np.broadcast_to(np.eye(4), poses.shape), atol=1e-12)
     ypr = g.yaw_pitch_roll(g.rotation_z(np.array([0.5, -2.0])))
     np.testing.assert_allclose(ypr[:, 0], [0.5, -2.0])
+
+
+def test_4dof_similarity_aligns_a_straight_track_without_rolling_it():
+    src = np.column_stack([np.linspace(0, 50, 30), np.zeros(30), np.zeros(30)])  # collinear
+    rot = g.rotation_z(np.array(2.5))
+    dst = 3.0 * src @ rot.T + [10.0, 5.0, -1.0]
+    s, r, t = g.similarity_4dof(src, dst)
+    assert abs(s - 3.0) < 1e-9 and np.allclose(r, rot) and np.allclose(t, [10, 5, -1])
+
+
+def test_level_rotation_takes_up_to_z():
+    up = np.array([0.1, -0.2, 0.9])
+    np.testing.assert_allclose(g.level_rotation(up) @ up / np.linalg.norm(up), [0, 0, 1], atol=1e-12)
