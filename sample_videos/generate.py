@@ -8,7 +8,6 @@ rendering) and ``write_clip`` are importable for tests.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -137,16 +136,13 @@ def write_truth_files(clip: ClipTruth, out: Path) -> dict:
 
 def write_clip(clip: ClipTruth, out: Path, render: bool = True) -> None:
     """Write a clip's folder: ground-truth files, GPS logs, and (unless ``render`` is False) the video."""
-    record = write_truth_files(clip, out)
+    write_truth_files(clip, out)
     if render:
         from sample_videos.clipgen.render import render_frames, write_video
 
-        started = time.monotonic()
         frames = write_video(out / "video.mp4", render_frames(clip), (640, 360), iso_utc(clip.video_start_utc))
-        record["render_s"] = round(time.monotonic() - started, 1)
         if frames != clip.n_frames:
             raise RuntimeError(f"wrote {frames} frames, expected {clip.n_frames}")
-        write_json(out / "generator.json", record)
 
 
 def main(argv: list[str] | None = None) -> int:

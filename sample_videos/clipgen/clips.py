@@ -21,11 +21,10 @@ from sample_videos.clipgen.motion import (
     distance_m,
     drive,
     realism_violations,
-    standing,
     time_grid,
 )
 from sample_videos.clipgen.world import World
-from stages.camera import CameraSpec, Mount
+from stages.camera import CameraSpec
 from stages.geodesy import EnuFrame
 from stages.simulate.presets import PRESETS
 
@@ -117,7 +116,7 @@ def crash_duration_s(crash: Crash) -> float:
     return float(duration)
 
 
-def finish(name, seed, rng, t, vehicles, crash_pair, **clip) -> ClipTruth:
+def finish(name: str, seed: int, vehicles: list[Vehicle], crash_pair: tuple[str, str], **clip) -> ClipTruth:
     """Resolve the scripted crash, check realism, simulate the GPS and assemble the clip."""
     tracks = {v.name: v for v in vehicles}
     a, b = crash_pair
@@ -176,8 +175,6 @@ def intersection(seed: int) -> ClipTruth:
     return finish(
         "intersection",
         seed,
-        rng,
-        t,
         vehicles,
         ("ego", "crossing_suv"),
         video_start_utc=datetime(2024, 5, 14, 9, 31, 17, 420000, tzinfo=timezone.utc),
@@ -186,7 +183,7 @@ def intersection(seed: int) -> ClipTruth:
         receiver=GpsReceiver(rate_hz=1, white_uere_m=1.5, bias_sigma_m=1.4, bias_tau_s=45.0, outliers=2),
         gps_formats=("gpx",),
         world=urban_world(rng, road),
-        description=intersection.__doc__.split("\n\n")[0],
+        description=" ".join(intersection.__doc__.split()),
     )
 
 
@@ -236,8 +233,6 @@ def rear_end(seed: int) -> ClipTruth:
     return finish(
         "rear_end",
         seed,
-        rng,
-        t,
         vehicles,
         ("ego", "lead"),
         video_start_utc=datetime(2023, 10, 3, 16, 47, 52, 730000, tzinfo=timezone.utc),
@@ -246,7 +241,7 @@ def rear_end(seed: int) -> ClipTruth:
         receiver=GpsReceiver(rate_hz=10, white_uere_m=0.6, bias_sigma_m=1.3, bias_tau_s=40.0, outliers=3),
         gps_formats=(),
         world=urban_world(rng, road),
-        description=rear_end.__doc__.split("\n\n")[0],
+        description=" ".join(rear_end.__doc__.split()),
     )
 
 
@@ -291,8 +286,6 @@ def curvy_road(seed: int) -> ClipTruth:
     return finish(
         "curvy_road",
         seed,
-        rng,
-        t,
         vehicles,
         ("ego", "slow_car"),
         video_start_utc=datetime(2024, 8, 22, 13, 5, 41, 150000, tzinfo=timezone.utc),
@@ -301,7 +294,7 @@ def curvy_road(seed: int) -> ClipTruth:
         receiver=GpsReceiver(rate_hz=1, white_uere_m=1.7, bias_sigma_m=1.6, bias_tau_s=80.0, outliers=3),
         gps_formats=("csv",),
         world=rural_world(rng, centre),
-        description=curvy_road.__doc__.split("\n\n")[0],
+        description=" ".join(curvy_road.__doc__.split()),
     )
 
 

@@ -225,11 +225,11 @@ def nmea_lines(rng: np.random.Generator, fixes: GpsFixes, receiver: GpsReceiver)
         for line in fix_sentences(fixes, k):
             genuine.append((len(lines), k))
             lines.append(line)
-    interior = [g for g in genuine if 2 <= g[1] < len(fixes) - 2]
-    picks = sorted(rng.choice(len(interior), receiver.corrupted_sentences, replace=False), reverse=True)
+    fix_picks = rng.choice(np.arange(2, len(fixes) - 2), receiver.corrupted_sentences, replace=False)
+    picks = sorted(((fix_picks[i] * 2 + rng.integers(2)) for i in range(len(fix_picks))), reverse=True)
     corrupted = []
     for pick in picks:
-        index, k = interior[pick]
+        index, k = genuine[pick]
         lines.insert(index, corrupt(lines[index], rng))
         corrupted.append({"utc": iso_utc(fixes.utc[k]), "sentence": lines[index][1:6]})
     return lines, sorted(corrupted, key=lambda c: c["utc"])

@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from sample_videos.clipgen.geometry import Path, centreline, straight
 from sample_videos.clipgen.world import (
@@ -222,8 +223,6 @@ def _traffic_lights(world: World, road: Crossroads) -> None:
 
 def _facing_quat(yaw_rad: float) -> tuple[float, float, float, float]:
     """A disc (cylinder axis) pointing along heading ``yaw_rad`` in the ground plane."""
-    from scipy.spatial.transform import Rotation
-
     q = (Rotation.from_euler("z", yaw_rad) * Rotation.from_euler("y", np.pi / 2)).as_quat()
     return (q[3], q[0], q[1], q[2])
 

@@ -111,11 +111,6 @@ def drive(path: Path, t_s: np.ndarray, start_along_m: float, start_m_s: float, r
     return Track(t_s, x, y, yaw, speed * np.cos(yaw), speed * np.sin(yaw))
 
 
-def standing(path: Path, t_s: np.ndarray, along_m: float) -> Track:
-    """A vehicle standing still on ``path`` at ``along_m`` for the whole clip."""
-    return drive(path, t_s, along_m, 0.0, [])
-
-
 def distance_m(t_s: np.ndarray, start_m_s: float, ramps: list[Ramp], at_s: float) -> float:
     """How far the speed profile has carried the vehicle from the first sample to ``at_s``."""
     speed = speed_profile(t_s, start_m_s, ramps)

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from sample_videos.clipgen.geometry import Path
 from sample_videos.clipgen.textures import car_paint
 from stages.simulate.presets import VehiclePreset
 
