@@ -20,7 +20,9 @@ from pipeline.runner import prepare_run, run_stage
 from pipeline.config import stage_config_from
 from stages.artifacts import Run, write_json
 from stages.errors import InputError
-from stages.ground_truth import camera_truth
+from stages.fuse import bench as fuse_bench
+from stages.ground_truth import camera_truth, vehicle_truth
+from stages.simulate import bench as simulate_bench
 from stages.gps import read_gps
 from stages.sfm import pose_errors
 
@@ -64,7 +66,8 @@ def bench_track(clip: Path, run: Run) -> dict:
     return {k: stats[k] for k in keys}
 
 
-SFM_VARIANTS = [("klt", "incremental"), ("klt", "global"), ("sift", "incremental"), ("sift", "global")]
+SFM_VARIANTS = [("sift", "incremental"), ("sift", "global"), ("klt", "global"), ("klt", "incremental")]
+"""The default (KLT, incremental) runs last, so the stages after sfm read its artifacts."""
 
 
 def bench_sfm(clip: Path, run: Run) -> dict:
@@ -83,10 +86,39 @@ def bench_sfm(clip: Path, run: Run) -> dict:
             "centre_rms_pct_path": 100 * error.centre_rms_fraction_of_path,
             "rotation_rms_deg": error.rotation_rms_deg,
         }
-    return {f"{variant}.{k}": v for variant, row in figures.items() for k, v in row.items()}
+    return flatten(figures)
 
 
-SECTIONS: dict[str, Callable[[Path, Run], dict]] = {"ingest": bench_ingest, "track": bench_track, "sfm": bench_sfm}
+def bench_fuse(clip: Path, run: Run) -> dict:
+    """ATE, RPE(1 s), yaw and speed errors of GPS only, SfM + Sim3 only and fused; fusion time."""
+    return flatten(fuse_bench.bench(clip, run))
+
+
+def bench_simulate(clip: Path, run: Run) -> dict:
+    """PD servo vs Stanley on the clip's true ego path up to first contact; real-time factor."""
+    figures = simulate_bench.bench({clip.name: vehicle_truth(clip, until_first_contact=True)})
+    row = figures.pop("trajectories")[clip.name]
+    return {**row, **{k: v for k, v in figures.items() if k not in ("preset",)}}
+
+
+def flatten(figures: dict, prefix: str = "") -> dict:
+    """Nested figures as one level of ``a.b`` keys."""
+    out = {}
+    for key, value in figures.items():
+        if isinstance(value, dict):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+SECTIONS: dict[str, Callable[[Path, Run], dict]] = {
+    "ingest": bench_ingest,
+    "track": bench_track,
+    "sfm": bench_sfm,
+    "fuse": bench_fuse,
+    "simulate": bench_simulate,
+}
 
 
 def format_table(rows: dict[str, dict[str, dict]]) -> str:

@@ -73,6 +73,8 @@ def load_scene(clip_or_scene: Path) -> tuple[Path, Scene, BaseModel]:
     stage_data = data.pop("stages", None) or {}
     data.setdefault("name", path.parent.name)
     scene = resolve_paths(path, validate_record(path, SCENE_ADAPTER, data))
+    if scene.video_start_utc is not None and scene.video_start_utc.tzinfo is None:
+        raise InputError(path, "field 'video_start_utc': needs a time zone, e.g. 2026-05-14T09:30:00Z")
     if not isinstance(stage_data, dict):
         raise InputError(path, "field 'stages': expected a mapping of stage name to settings")
     configs = validate_record(path, TypeAdapter(StageConfigs), stage_data)

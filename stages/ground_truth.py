@@ -26,10 +26,15 @@ def camera_truth(clip: Path) -> CameraTruth:
     return CameraTruth(table["t_s"], pose_from_quaternion(quat, np.column_stack([table[k] for k in ("x", "y", "z")])))
 
 
-def vehicle_truth(clip: Path, vehicle: str = "ego") -> Trajectory:
+def vehicle_truth(clip: Path, vehicle: str = "ego", until_first_contact: bool = False) -> Trajectory:
+    """A vehicle's true trajectory; with ``until_first_contact``, only up to its crash."""
     table = read_table(Path(clip) / "ground_truth.csv")
     rows = table["vehicle"] == vehicle
-    return Trajectory(*(table[k][rows] for k in ("t_s", "x", "y", "z", "yaw", "speed")))
+    traj = Trajectory(*(table[k][rows] for k in ("t_s", "x", "y", "z", "yaw", "speed")))
+    crash = crash_facts(clip)
+    if until_first_contact and crash and crash.get("first_contact_t_s") is not None:
+        traj = traj.until(float(crash["first_contact_t_s"]))
+    return traj
 
 
 def gps_truth(clip: Path) -> Table:

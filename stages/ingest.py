@@ -72,14 +72,19 @@ def load_camera(path: Path | None, video: VideoInfo | None) -> CameraSpec:
     return camera
 
 
+TIME_RESOLUTION_S = 1e-6
+"""GPS times are rounded to this: POSIX seconds in float64 carry ~0.2 us of rounding noise."""
+
+
 def gps_video_times(log: GpsLog, scene: Scene) -> tuple[np.ndarray, str]:
     """Map GPS UTC onto video time (seconds from the first frame) as the scene says."""
-    utc_s = log.fixes.utc_s
+    t_s, how = _gps_video_times(log.fixes.utc_s, scene)
+    return np.round(t_s / TIME_RESOLUTION_S) * TIME_RESOLUTION_S, how
+
+
+def _gps_video_times(utc_s: np.ndarray, scene: Scene) -> tuple[np.ndarray, str]:
     if scene.video_start_utc is not None:
-        start = scene.video_start_utc
-        if start.tzinfo is None:
-            raise InputError(None, "scene field 'video_start_utc' needs a time zone (e.g. 2026-05-14T09:30:00Z)")
-        return utc_s - start.timestamp(), "video_start_utc"
+        return utc_s - scene.video_start_utc.timestamp(), "video_start_utc"
     if scene.time_offset_s is not None:
         return utc_s - utc_s[0] + scene.time_offset_s, "time_offset_s"
     return utc_s - utc_s[0], "assumed"

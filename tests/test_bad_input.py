@@ -125,6 +125,11 @@ def test_wrong_type_in_a_scene_field_is_named(make_clip, tmp_path):
     assert_clean_failure(reenact("run", clip, "--out", tmp_path / "out", "--until", "ingest"), "scene.yaml", "field 'time_offset_s'")
 
 
+def test_a_start_time_without_a_time_zone_is_named(make_clip, tmp_path):
+    clip = make_clip(scene_extra={"video_start_utc": "2026-05-14T09:30:00"})
+    assert_clean_failure(reenact("run", clip, "--out", tmp_path / "out"), "scene.yaml", "field 'video_start_utc'", "time zone")
+
+
 def test_unknown_stage_setting_is_named(make_clip, tmp_path):
     clip = make_clip(scene_extra={"stages": {"ingest": {"gps_margin": 3}}})
     assert_clean_failure(reenact("run", clip, "--out", tmp_path / "out", "--until", "ingest"), "field 'ingest.gps_margin'", "unknown field")

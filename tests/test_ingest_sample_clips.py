@@ -27,7 +27,7 @@ def ingested(request, tmp_path_factory):
 def test_gps_in_the_ground_truth_frame_is_the_truth_plus_the_added_error(ingested):
     clip, run = ingested
     gps, truth = run.read_table("ingest", "gps.csv"), gps_truth(clip)
-    index = np.searchsorted(truth["t_s"], gps["t_s"])
+    index = np.abs(truth["t_s"][None, :] - gps["t_s"][:, None]).argmin(axis=1)
     assert np.allclose(truth["t_s"][index], gps["t_s"], atol=1e-3)
     for axis in "enu":
         recovered_error = gps[axis] - truth[f"{axis}_true"][index]

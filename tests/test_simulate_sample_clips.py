@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from stages.simulate.bench import ego_ground_truth
+from stages.ground_truth import vehicle_truth
 from stages.simulate.presets import PRESETS
 from stages.simulate.simulation import simulate_vehicle
 
@@ -16,7 +16,7 @@ CLIPS = sorted(p.parent for p in SAMPLE_VIDEOS.glob("*/ground_truth.csv"))
 @pytest.mark.skipif(not CLIPS, reason="no sample clips with ground_truth.csv yet")
 @pytest.mark.parametrize("clip", CLIPS, ids=lambda p: p.name)
 def test_servo_follows_the_ego_ground_truth_up_to_first_contact(clip):
-    traj = ego_ground_truth(clip)
+    traj = vehicle_truth(clip, until_first_contact=True)
     out = simulate_vehicle(traj, PRESETS["sedan"])
     assert not out.diverged
     assert out.errors.rms_m <= 0.05

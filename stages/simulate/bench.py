@@ -12,26 +12,13 @@ from pathlib import Path
 
 import numpy as np
 
-from stages.artifacts import read_table
+from stages.ground_truth import vehicle_truth
 from stages.simulate import synthetic
 from stages.simulate.presets import PRESETS, VehiclePreset
 from stages.simulate.simulation import simulate_vehicle
-from stages.trajectory import Trajectory, from_positions
+from stages.trajectory import Trajectory
 
 CONTROLLERS = ("pd_servo", "stanley")
-
-
-def ego_ground_truth(clip_dir: Path, until_first_contact: bool = True) -> Trajectory:
-    """A sample clip's ground-truth ego trajectory, up to the first contact of its crash."""
-    table = read_table(Path(clip_dir) / "ground_truth.csv")
-    ego = table["vehicle"] == "ego"
-    traj = from_positions(*(table[c][ego] for c in ("t_s", "x", "y", "z", "yaw", "speed")))
-    crash = Path(clip_dir) / "crash.json"
-    if until_first_contact and crash.exists():
-        first_contact = json.loads(crash.read_text()).get("first_contact_t_s")
-        if first_contact is not None:
-            traj = traj.until(float(first_contact))
-    return traj
 
 
 def synthetic_drives() -> dict[str, Trajectory]:
@@ -83,7 +70,7 @@ def main() -> None:  # python -m stages.simulate.bench [CLIP_DIR ...]
     import sys
 
     clips = [Path(p) for p in sys.argv[1:]]
-    trajectories = {c.name: ego_ground_truth(c) for c in clips} if clips else synthetic_drives()
+    trajectories = {c.name: vehicle_truth(c, until_first_contact=True) for c in clips} if clips else synthetic_drives()
     print(json.dumps(bench(trajectories), indent=2, default=lambda v: float(np.asarray(v))))
 
 
