@@ -153,6 +153,8 @@ class Run:
     @contextmanager
     def writing(self, stage: str) -> Iterator[Path]:
         """Stage a stage's outputs; replace the stage folder only if the block succeeds."""
+        if stage in self._staging:
+            raise RuntimeError(f"the '{stage}' stage is already being written")
         final = self.root / stage
         staging = self.root / f".{stage}.partial"
         shutil.rmtree(staging, ignore_errors=True)

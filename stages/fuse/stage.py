@@ -469,13 +469,16 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     )  # fmt: skip
     uere0 = (cfg.gps_uere_m, VERTICAL_UERE_RATIO * cfg.gps_uere_m)
     solution = graph.solve(problem, uere0, cfg.huber_k, cfg.outlier_gate_sigma, cfg.max_rounds)
-    sigma = graph.sigma_xy(solution, out_node)
+    try:
+        sigma = graph.sigma_xy(solution, out_node)
+    except RuntimeError:  # GTSAM's Cholesky of a nearly indeterminate system; LM's damping hid it
+        sigma = np.full(len(out_node), np.nan)
+        prep.warnings.append("marginal covariances could not be computed (nearly indeterminate system); sigma_xy is empty")
     table = output_table(out_t, solution.poses[out_node], sigma)
 
     origin = run.read_json("ingest", "origin.json")
-    with run.writing(STAGE) as folder:
-        run.write_table(STAGE, "trajectory.csv", table)
-        write_maps(folder, EnuFrame(origin["lat"], origin["lon"], origin["alt"]), table, {"mode": prep.mode})
+    run.write_table(STAGE, "trajectory.csv", table)
+    write_maps(run.dir(STAGE), EnuFrame(origin["lat"], origin["lon"], origin["alt"]), table, {"mode": prep.mode})
 
     stats = [model_stats(m) for m in models]
     return FuseResult(
