@@ -1,9 +1,10 @@
 """Trajectory error against ground truth: absolute (ATE), relative over a time step (RPE), yaw
 and speed.
 
-Planar road-vehicle metrics (x, y, yaw), vectorised numpy. Not evo: it is not in this
-environment's package index, and it pulls matplotlib/pandas for four formulas and aligns
-trajectories by default, whereas here the error must be *absolute* (GPS fixes the frame).
+Planar road-vehicle metrics (x, y, yaw), vectorised numpy. Not evo (1.38): it brings
+matplotlib, pandas, seaborn and rosbags for what here is four formulas, its RPE steps by
+frames or metres rather than seconds, it has no speed error, and its usual workflow aligns
+trajectories, whereas here the error must be *absolute* (GPS fixes the frame).
 """
 from __future__ import annotations
 
