@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from sample_videos.clipgen.clips import CLIPS, build_clip
-from stages import metrics
+from stages import geometry, metrics
 from stages.artifacts import Run, read_json
 from stages.errors import InputError
 from stages.fuse import FuseConfig, run as fuse
@@ -172,3 +172,21 @@ def test_missing_gps_is_a_clear_input_error(tmp_path):
     run = Run(tmp_path / "empty")
     with pytest.raises(InputError, match="ingest"):
         fuse(run, FuseConfig())
+
+
+def test_sfm_that_disagrees_with_gps_is_not_fused(tmp_path):
+    """A model whose heading turns away at 1.5 deg/s (as a broken reconstruction does): GPS alone."""
+    clip = build_clip("curvy_road")
+    run = Run(tmp_path / "bent")
+    write_ingest(run, clip)
+    t = clip.frame_times_s
+    poses = clip.world_from_cam(t)
+    start = poses[0, :3, 3]
+    bend = geometry.pose(geometry.rotation_z(np.radians(1.5) * t), np.zeros((len(t), 3)))
+    bent = bend @ geometry.pose(poses[:, :3, :3], poses[:, :3, 3] - start)
+    bent[:, :3, 3] += start
+    write_synthetic_sfm(run, t, bent, clip.camera_spec().mount.vehicle_from_cam(), SfmFaults(), seed=1)
+    result = fuse(run, FuseConfig())
+    assert result.mode == "gps_only" and result.mode_reason == "SfM disagrees with GPS"
+    errors = metrics.trajectory_errors(run.read_table("fuse", "trajectory.csv"), truth_of(clip))
+    assert errors.ate_m <= gps_floor_m(clip) + 0.5

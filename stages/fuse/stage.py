@@ -85,6 +85,10 @@ class FuseConfig:
     """Grid step of the time-offset search before parabolic refinement."""
     max_rounds: int = 4
     """Most LM + outlier-rejection rounds."""
+    max_uere_ratio: float = 3.0
+    """SfM is rejected when it makes the GPS look this many times noisier than GPS alone does
+    (measured: 0.9-1.5x with sound SfM on the three sample clips, 8x with a model whose scale
+    drifted 37%; GPS alone fits its fixes more closely than the truth does, so sound SfM > 1x)."""
 
 
 @dataclass
@@ -447,10 +451,21 @@ def prepare(run: Run, cfg: FuseConfig) -> Prepared:
     )
 
 
-def run(run: Run, cfg: FuseConfig) -> FuseResult:
-    start = time.perf_counter()
-    prep = prepare(run, cfg)
-    inputs, out_t, gps, models, sync = prep.inputs, prep.out_t_s, prep.gps, prep.models, prep.sync
+@dataclass
+class Fit:
+    """The factor graph of one set of SfM models and its solution."""
+
+    nodes: np.ndarray
+    out_node: np.ndarray
+    problem: graph.Problem
+    solution: graph.Solution
+    spans: list
+    thresholds: dict
+
+
+def fit(prep: Prepared, models: list[MetricModel], cfg: FuseConfig) -> Fit:
+    """Build the graph over frames and GPS epochs from ``models`` (none: GPS-only) and solve it."""
+    inputs, out_t, gps = prep.inputs, prep.out_t_s, prep.gps
     sigma_h0 = cfg.gps_uere_m * gps.hdop
     nodes, out_node, gps_node = node_times(out_t, gps.t_s)
     still_frame, spans, thresholds = standstill.still_frames(
@@ -469,6 +484,33 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     )  # fmt: skip
     uere0 = (cfg.gps_uere_m, VERTICAL_UERE_RATIO * cfg.gps_uere_m)
     solution = graph.solve(problem, uere0, cfg.huber_k, cfg.outlier_gate_sigma, cfg.max_rounds)
+    return Fit(nodes, out_node, problem, solution, spans, thresholds)
+
+
+def consistent_fit(prep: Prepared, cfg: FuseConfig) -> tuple[Fit, Prepared]:
+    """The fused fit, unless SfM and GPS disagree: then the GPS-only fit, with a warning.
+
+    Disagreement shows as GPS noise: where SfM is wrong, the fit explains the difference by a
+    UERE re-estimated far above what the same fixes need without SfM.
+    """
+    if not prep.models:
+        return fit(prep, [], cfg), prep
+    fused, alone = fit(prep, prep.models, cfg), fit(prep, [], cfg)
+    ratio = fused.solution.uere_m[0] / alone.solution.uere_m[0]
+    if ratio <= cfg.max_uere_ratio:
+        return fused, prep
+    warning = (
+        f"SfM disagrees with GPS: fused GPS sigma {fused.solution.uere_m[0]:.2f} m at HDOP 1 against "
+        f"{alone.solution.uere_m[0]:.2f} m without SfM ({ratio:.1f}x > {cfg.max_uere_ratio}); used GPS only"
+    )
+    return alone, replace(prep, models=[], mode="gps_only", reason="SfM disagrees with GPS", warnings=[*prep.warnings, warning])
+
+
+def run(run: Run, cfg: FuseConfig) -> FuseResult:
+    start = time.perf_counter()
+    fitted, prep = consistent_fit(prepare(run, cfg), cfg)
+    inputs, out_t, gps, sync, models = prep.inputs, prep.out_t_s, prep.gps, prep.sync, prep.models
+    solution, out_node = fitted.solution, fitted.out_node
     try:
         sigma = graph.sigma_xy(solution, out_node)
     except RuntimeError:  # GTSAM's Cholesky of a nearly indeterminate system; LM's damping hid it
@@ -485,7 +527,7 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
         mode=prep.mode,
         mode_reason=prep.reason,
         frames=len(inputs.frame_t_s),
-        nodes=len(nodes),
+        nodes=len(fitted.nodes),
         gps_fixes=len(gps),
         gps_outside_video=prep.gps_outside,
         gps_outliers=int((~solution.gps_inlier).sum()),
@@ -500,9 +542,9 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
         sfm_models=stats,
         scale=stats[0].metres_per_unit if stats else None,
         scale_drift=stats[0].scale_drift if stats else None,
-        standstill_spans=spans,
-        zero_motion_steps=int(problem.still_step.sum()),
-        standstill_thresholds=thresholds,
+        standstill_spans=fitted.spans,
+        zero_motion_steps=int(fitted.problem.still_step.sum()),
+        standstill_thresholds=fitted.thresholds,
         lm_iterations=solution.iterations,
         rounds=solution.rounds,
         sigma_xy_median_m=float(np.median(sigma)),

@@ -77,7 +77,7 @@ def scene_points(true_wfc, drifted_wfc, lam, vehicle_from_cam, faults: SfmFaults
     world = geometry.transform_points(np.repeat(world_from_vehicle, n, axis=0), local)
     seen = in_view(world_from_vehicle, world)
     seen[np.arange(len(world)), np.repeat(np.arange(len(true_wfc)), n)] = True
-    ref = np.array([np.flatnonzero(row)[row.sum() // 2] for row in seen])
+    ref = np.array([np.flatnonzero(row)[row.sum() // 2] for row in seen], dtype=int)
     lam_p = (seen @ lam) / seen.sum(axis=1)
     depth = np.linalg.norm(world - true_wfc[ref, :3, 3], axis=1, keepdims=True)
     world = world + faults.point_noise_per_depth * depth * rng.standard_normal(world.shape)
