@@ -13,7 +13,7 @@ import numpy as np
 from pydantic import TypeAdapter
 
 from stages.artifacts import Run
-from stages.camera import CameraSpec
+from stages.camera import CameraSpec, Mount
 from stages.config import load_yaml, stage_config, validate_record
 from stages.errors import InputError
 from stages.geodesy import EnuFrame
@@ -58,11 +58,12 @@ class IngestResult:
     camera_calibrated: bool
 
 
-def load_camera(path: Path | None, video: VideoInfo | None) -> CameraSpec:
-    """The camera file, checked against the video; a field-of-view guess when there is none."""
+def load_camera(path: Path | None, video: VideoInfo | None) -> CameraSpec | None:
+    """The camera file, checked against the video; a field-of-view guess when there is none;
+    None for a GPS-only scene (neither camera file nor video)."""
     if path is None:
         if video is None:
-            raise InputError(None, "scene gives neither a camera file nor a video")
+            return None
         return CameraSpec(width=video.width, height=video.height, model="PINHOLE", hfov_deg=UNCALIBRATED_HFOV_DEG)
     camera = validate_record(path, TypeAdapter(CameraSpec), load_yaml(path))
     if video is not None and (camera.width, camera.height) != (video.width, video.height):
@@ -113,6 +114,18 @@ def gps_rate_hz(t_s: np.ndarray) -> float:
     return float(1.0 / np.median(np.diff(t_s)))
 
 
+def camera_record(camera: CameraSpec | None) -> dict:
+    """camera.json: the camera file resolved (intrinsics, distortion, vehicle_from_cam). Without a
+    camera (GPS only) just the default mount, whose antenna lever arm is then zero horizontally."""
+    if camera is None:
+        return {"calibrated": False, "vehicle_from_cam": Mount().vehicle_from_cam(), "gps_antenna_m": None}
+    fx, fy, cx, cy = camera.intrinsics()
+    return {
+        **asdict(camera), "fx": fx, "fy": fy, "cx": cx, "cy": cy, "distortion": camera.distortion_params(),
+        "calibrated": camera.calibrated, "vehicle_from_cam": camera.mount.vehicle_from_cam(),
+    }  # fmt: skip
+
+
 def run(run: Run, cfg: IngestConfig) -> IngestResult:
     scene = run.scene()
     if scene.gps is None:
@@ -140,21 +153,13 @@ def run(run: Run, cfg: IngestConfig) -> IngestResult:
         },
     )  # fmt: skip
     run.write_json(STAGE, "origin.json", {"lat": frame.lat, "lon": frame.lon, "alt": frame.alt, "source": "scene" if scene.origin else "first_fix"})
-    fx, fy, cx, cy = camera.intrinsics()
-    run.write_json(
-        STAGE,
-        "camera.json",
-        {
-            **asdict(camera), "fx": fx, "fy": fy, "cx": cx, "cy": cy, "distortion": camera.distortion_params(),
-            "calibrated": camera.calibrated, "vehicle_from_cam": camera.mount.vehicle_from_cam(),
-        },
-    )  # fmt: skip
+    run.write_json(STAGE, "camera.json", camera_record(camera))
     return IngestResult(
         frames=len(frames_t),
         duration_s=float(frames_t[-1]) if video else 0.0,
         nominal_fps=video.nominal_fps if video else 0.0,
-        width=camera.width,
-        height=camera.height,
+        width=camera.width if camera else 0,
+        height=camera.height if camera else 0,
         gps_format=log.format,
         gps_records=log.records,
         gps_fixes=len(keep),
@@ -164,5 +169,5 @@ def run(run: Run, cfg: IngestConfig) -> IngestResult:
         time_sync=time_sync,
         gps_start_t_s=float(t_all[0]),
         origin_source="scene" if scene.origin else "first_fix",
-        camera_calibrated=camera.calibrated,
+        camera_calibrated=bool(camera and camera.calibrated),
     )

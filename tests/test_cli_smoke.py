@@ -5,6 +5,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from pipeline.cli import app
@@ -75,3 +76,17 @@ def test_stage_runs_alone_with_overrides_recorded(make_clip, tmp_path):
 def test_console_script_is_installed():
     result = subprocess.run([sys.executable, "-m", "pipeline.cli", "--version"], capture_output=True, text=True)
     assert result.returncode == 0 and "reenact" in result.stdout
+
+
+def test_a_scene_without_video_runs_gps_only_through_to_the_simulation(make_clip, tmp_path):
+    t_s = np.arange(0.0, 20.0)
+    clip = make_clip(video=False, gps_t_s=t_s)
+    out = tmp_path / "run"
+    result = reenact("--quiet", "run", clip, "--out", out)
+    assert result.exit_code == 0, result.output
+    manifest = json.loads((out / "run.json").read_text())
+    assert manifest["stages"]["track"]["status"] == manifest["stages"]["sfm"]["status"] == "not_applicable"
+    fuse = json.loads((out / "fuse" / "stats.json").read_text())
+    assert fuse["mode"] == "gps_only"
+    simulate = json.loads((out / "simulate" / "stats.json").read_text())
+    assert simulate["rms_error_m"] < 0.05  # a straight 5.02 m/s drive

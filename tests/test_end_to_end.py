@@ -1,0 +1,69 @@
+"""The whole pipeline on every sample clip, as `reenact run` does it, against the ground truth."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import sample_clip_dirs
+from pipeline.runner import run_pipeline
+from stages import metrics
+from stages.artifacts import read_json
+from stages.ground_truth import crash_facts, gps_truth, vehicle_truth
+
+CLIPS = sample_clip_dirs()
+
+
+@pytest.fixture(scope="module", params=CLIPS, ids=[c.name for c in CLIPS])
+def pipeline_run(request, tmp_path_factory):
+    clip = request.param
+    run = run_pipeline(clip, tmp_path_factory.mktemp(clip.name), None, False, True, lambda line: None)
+    return clip, run
+
+
+def gps_floor_m(clip, duration_s: float) -> float:
+    """The magnitude of the mean horizontal GPS error over the clip's inlier fixes."""
+    g = gps_truth(clip)
+    inside = (g["t_s"] >= 0) & (g["t_s"] <= duration_s) & (g["outlier"] == 0)
+    return float(np.hypot(g["e_err"][inside].mean(), g["n_err"][inside].mean()))
+
+
+def fused_errors(clip, run) -> metrics.TrajectoryErrors:
+    est = run.read_table("fuse", "trajectory.csv")
+    t = vehicle_truth(clip)
+    return metrics.trajectory_errors(est, {"t_s": t.t_s, "x": t.x, "y": t.y, "yaw": t.yaw, "speed": t.speed})
+
+
+def test_every_stage_finishes(pipeline_run):
+    _, run = pipeline_run
+    manifest = read_json(run.root / "run.json")
+    assert {k: v["status"] for k, v in manifest["stages"].items()} == dict.fromkeys(
+        ("ingest", "track", "sfm", "fuse", "simulate"), "done"
+    )
+
+
+def test_the_fused_trajectory_is_as_good_as_the_gps_bias_allows(pipeline_run):
+    clip, run = pipeline_run
+    duration_s = run.read_json("ingest", "stats.json")["duration_s"]
+    errors = fused_errors(clip, run)
+    assert errors.ate_m <= gps_floor_m(clip, duration_s) + 0.3
+
+
+def test_every_injected_gps_outlier_in_the_clip_is_rejected(pipeline_run):
+    clip, run = pipeline_run
+    g = gps_truth(clip)
+    duration_s = run.read_json("ingest", "stats.json")["duration_s"]
+    outliers = g["t_s"][(g["outlier"] == 1) & (g["t_s"] >= 0) & (g["t_s"] <= duration_s)]
+    rejected = np.asarray(run.read_json("fuse", "stats.json")["gps_outlier_t_s"])
+    assert len(outliers) > 0
+    assert all(np.any(np.abs(rejected - t) < 1e-3) for t in outliers)
+
+
+def test_the_simulated_car_follows_the_fused_trajectory_up_to_the_crash(pipeline_run):
+    clip, run = pipeline_run
+    fused, simulated = run.read_table("fuse", "trajectory.csv"), run.read_table("simulate", "trajectories.csv")
+    before = fused["t_s"] < crash_facts(clip)["first_contact_t_s"]
+    t = fused["t_s"][before]
+    gap = np.hypot(np.interp(t, simulated["t_s"], simulated["x"]) - fused["x"][before],
+                   np.interp(t, simulated["t_s"], simulated["y"]) - fused["y"][before])  # fmt: skip
+    assert not run.read_json("simulate", "stats.json")["diverged"]
+    assert np.sqrt(np.mean(gap**2)) <= 0.05 and gap.max() <= 0.15
