@@ -33,14 +33,18 @@ class TrackConfig:
     """Corners tracked per frame; re-seeding tops the count up to this."""
     grid_cols: int = 8
     grid_rows: int = 6
-    """Re-seeding grid: each cell gets an equal share of ``max_features``."""
+    """Re-seeding grid: each cell gets an equal share of ``max_features``, scaled by its tracks' survival."""
+    survival_memory_frames: float = 10.0
+    """Time constant of each grid cell's running track-survival rate (see ``KltTracker._reseed``)."""
     reseed_below: float = 0.9
     """Re-seed when fewer than this fraction of ``max_features`` survive."""
-    min_distance_px: float = 8.0
-    """Closest distance between two corners."""
-    quality_level: float = 0.01
-    """Shi-Tomasi corner quality relative to the best corner of the frame."""
-    window_px: int = 21
+    min_distance_px: float = 5.0
+    """Closest distance between two corners (8 px left the budget unfilled on low-texture rural scenes)."""
+    quality_level: float = 0.001
+    """Shi-Tomasi corner quality relative to the best corner of the frame; low, because one
+    high-contrast lane marking otherwise vetoes the weak asphalt, foliage and hill texture."""
+    window_px: int = 11
+    """LK window; a small one follows the deforming patches of near road better than 21 px."""
     pyramid_levels: int = 3
     fb_threshold_px: float = 1.0
     """Largest forward-backward error of a kept track."""
@@ -80,6 +84,7 @@ class KltTracker:
         self.detect_mask[height - hood_rows :] = 0
         self.cell_w, self.cell_h = width / cfg.grid_cols, height / cfg.grid_rows
         self.cells = cfg.grid_cols * cfg.grid_rows
+        self.survival = np.ones(self.cells)  # running per-frame survival rate of each cell's tracks
         self.points = np.zeros((0, 2), np.float32)
         self.ids = np.zeros(0, np.int64)
         self.next_id = 0
@@ -113,6 +118,7 @@ class KltTracker:
         self.tracked += int(ok_f.sum())
         self.rejected_fb += int((ok_f & ~consistent).sum())
         keep = ok_f & consistent & inside
+        self._update_survival(keep)
         flow = np.linalg.norm(forward[keep] - self.points[keep], axis=1)
         self.points, self.ids = forward[keep].astype(np.float32), self.ids[keep]
         return float(np.median(flow)) if len(flow) else np.nan
@@ -122,9 +128,23 @@ class KltTracker:
         row = np.minimum((points[:, 1] / self.cell_h).astype(int), self.cfg.grid_rows - 1)
         return row * self.cfg.grid_cols + col
 
+    def _update_survival(self, kept: np.ndarray) -> None:
+        """Blend this step's survival rate of each cell's tracks into its running rate."""
+        cell = self._cell(self.points)
+        started = np.bincount(cell, minlength=self.cells)
+        survived = np.bincount(cell, weights=kept, minlength=self.cells)
+        seen = started > 0
+        blend = 1.0 / self.cfg.survival_memory_frames
+        self.survival[seen] += blend * (survived[seen] / started[seen] - self.survival[seen])
+
     def _reseed(self, gray: np.ndarray) -> None:
         """Add the best new corners away from existing tracks: first each grid cell up to its
-        share, then, for cells with too little texture to fill theirs, the best of the rest."""
+        share, then, for cells with too little texture to fill theirs, the rest (corners in the
+        cells with the best survival first).
+
+        A cell's share is scaled by its tracks' survival rate: where tracks die within a frame or
+        two (near road at speed, whose patches deform faster than LK can follow) new corners
+        would only be counted once and lost, so the budget goes where tracks live long."""
         found = cv2.goodFeaturesToTrack(
             gray, self.cfg.max_features * 2, self.cfg.quality_level, self.cfg.min_distance_px, mask=self.detect_mask
         )
@@ -134,14 +154,16 @@ class KltTracker:
         if len(self.points):
             distance, _ = cKDTree(self.points).query(candidates, distance_upper_bound=self.cfg.min_distance_px)
             candidates = candidates[~np.isfinite(distance)]
-        room = self.cfg.max_features // self.cells - np.bincount(self._cell(self.points), minlength=self.cells)
+        share = self.cfg.max_features / self.cells * self.survival
+        room = share.astype(int) - np.bincount(self._cell(self.points), minlength=self.cells)
         cell = self._cell(candidates)
         order = np.argsort(cell, kind="stable")
         rank = np.empty(len(cell), int)
         rank[order] = np.arange(len(cell)) - np.searchsorted(cell[order], cell[order])
         in_share = rank < room[cell]
         spare = max(self.cfg.max_features - len(self.points) - int(in_share.sum()), 0)
-        new = np.vstack([candidates[in_share], candidates[~in_share][:spare]])
+        rest = candidates[~in_share][np.argsort(-self.survival[cell[~in_share]], kind="stable")]
+        new = np.vstack([candidates[in_share], rest[:spare]])
         self.points = np.vstack([self.points, new]).astype(np.float32)
         self.ids = np.concatenate([self.ids, np.arange(self.next_id, self.next_id + len(new))])
         self.next_id += len(new)
@@ -165,8 +187,9 @@ def detect_hood_rows(
     hood_bands = int(np.argmin(still_band)) if not still_band.all() else bands  # contiguous from the bottom
     if hood_bands == 0:
         return 0
-    # Corners within half a window of the hood's edge see hood pixels in their window too.
-    return hood_bands * band_px + cfg.window_px // 2
+    # The edge can lie anywhere in the first band that moves (its features straddle it), and
+    # corners within half a window of the edge see hood pixels in their window too.
+    return (hood_bands + 1) * band_px + cfg.window_px // 2
 
 
 def observation_steps(track_id: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
