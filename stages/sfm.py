@@ -39,7 +39,7 @@ class SfmConfig:
     keyframe_parallax_px: float = 12.0
     """A new keyframe when the tracks' median displacement since the last keyframe reaches this."""
     keyframe_min_overlap: float = 0.5
-    """... or when fewer than this fraction of the last keyframe's tracks remain (and they moved)."""
+    """... or when fewer than this fraction of the tracks joining the last two keyframes remain."""
     match_window: int = 6
     """Keyframes matched with each of the next ``match_window`` keyframes sharing its tracks."""
     min_pair_matches: int = 30
@@ -48,6 +48,10 @@ class SfmConfig:
     moves along its optical axis, and COLMAP's default (0.95) rejects every such pair."""
     init_min_tri_angle_deg: float = 8.0
     """Smallest median triangulation angle of the initial pair (COLMAP's default is 16)."""
+    max_reprojection_error_px: float = 1.0
+    """Largest reprojection error of an inlier when registering a keyframe and of a kept point;
+    matched to KLT's sub-pixel tracks (COLMAP's 12 px / 4 px suit SIFT, and let wrong
+    registrations through on a low-texture country road)."""
     seed: int = 0
     """COLMAP's random seed, for reproducible models."""
 
@@ -98,20 +102,26 @@ class TrackTable:
 
 
 def select_keyframes(tracks: TrackTable, frames: int, cfg: SfmConfig) -> list[int]:
-    """Frames where the tracks have moved ``keyframe_parallax_px`` since the last keyframe."""
+    """Frames where the tracks have moved ``keyframe_parallax_px`` since the last keyframe, or
+    where the tracks linking the last two keyframes are dying out (and the view has moved).
+
+    Monocular scale passes from one keyframe pair to the next only through points seen in both,
+    so a keyframe is placed before too few of the tracks that join the previous keyframe to the
+    last survive. Counting only those tracks, not all of the last keyframe's, ignores corners
+    that die within a frame or two of being seeded (near road at speed), which link nothing.
+    """
     keyframes = [0]
     last_ids, last_xy = tracks.at(0)
+    linking = last_ids
     for k in range(1, frames):
         ids, xy = tracks.at(k)
         common, i_last, i_now = np.intersect1d(last_ids, ids, assume_unique=True, return_indices=True)
-        if len(common) == 0:
-            parallax, overlap = np.inf, 0.0
-        else:
-            parallax = float(np.median(np.linalg.norm(xy[i_now] - last_xy[i_last], axis=1)))
-            overlap = len(common) / max(len(last_ids), 1)
-        lost_with_motion = overlap < cfg.keyframe_min_overlap and parallax >= cfg.keyframe_parallax_px / 3
-        if parallax >= cfg.keyframe_parallax_px or lost_with_motion:
+        parallax = float(np.median(np.linalg.norm(xy[i_now] - last_xy[i_last], axis=1))) if len(common) else np.inf
+        surviving = np.count_nonzero(np.isin(linking, common, assume_unique=True)) / max(len(linking), 1)
+        links_dying = surviving < cfg.keyframe_min_overlap and parallax >= cfg.keyframe_parallax_px / 3
+        if parallax >= cfg.keyframe_parallax_px or links_dying:
             keyframes.append(k)
+            linking = common
             last_ids, last_xy = ids, xy
     return keyframes
 
@@ -191,6 +201,7 @@ def map_database(db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, 
         options.mapper.abs_pose_refine_focal_length = options.mapper.abs_pose_refine_extra_params = False
         options.mapper.init_max_forward_motion = cfg.init_max_forward_motion
         options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
+        options.mapper.abs_pose_max_error = options.mapper.filter_max_reproj_error = cfg.max_reprojection_error_px
         return pycolmap.incremental_mapping(str(db_path), str(image_dir), str(out_dir), options)
     options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed)
     options.mapper.bundle_adjustment.refine_focal_length = False
