@@ -16,7 +16,7 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Literal
+from typing import Callable, Iterator, Literal
 
 import cv2
 import numpy as np
@@ -54,6 +54,9 @@ class SfmConfig:
     registrations through on a low-texture country road)."""
     seed: int = 0
     """COLMAP's random seed, for reproducible models."""
+    threads: int = 1
+    """COLMAP's threads. One makes a model reproducible: multithreaded bundle adjustment gave a
+    different model on every run with the same seed (curvy_road: 4.8% then 0.63% of path)."""
 
 
 @dataclass
@@ -190,20 +193,28 @@ def write_sift_matches(db_path: Path, image_dir: Path, camera: pycolmap.Camera, 
     return len(keyframes)
 
 
-def map_database(db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, calibrated: bool) -> dict[int, pycolmap.Reconstruction]:
+def map_database(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, on_image: Callable[[], None] = lambda: None
+) -> dict[int, pycolmap.Reconstruction]:
     """Run the chosen mapper; intrinsics stay fixed for a calibrated camera (see notes: forward
     motion with focal refinement switched on fails to register beyond the initial pair)."""
     pycolmap.set_random_seed(cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     if cfg.mapper == "incremental":
-        options = pycolmap.IncrementalPipelineOptions(extract_colors=False, multiple_models=True, min_model_size=3, random_seed=cfg.seed)
+        options = pycolmap.IncrementalPipelineOptions(
+            extract_colors=False, multiple_models=True, min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads
+        )
+        options.mapper.num_threads = cfg.threads
         options.ba_refine_focal_length = options.ba_refine_extra_params = options.ba_refine_principal_point = False
         options.mapper.abs_pose_refine_focal_length = options.mapper.abs_pose_refine_extra_params = False
         options.mapper.init_max_forward_motion = cfg.init_max_forward_motion
         options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
         options.mapper.abs_pose_max_error = options.mapper.filter_max_reproj_error = cfg.max_reprojection_error_px
-        return pycolmap.incremental_mapping(str(db_path), str(image_dir), str(out_dir), options)
-    options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed)
+        return pycolmap.incremental_mapping(
+            str(db_path), str(image_dir), str(out_dir), options, next_image_callback=on_image
+        )
+    options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads)
+    options.mapper.num_threads = cfg.threads
     options.mapper.bundle_adjustment.refine_focal_length = False
     options.mapper.bundle_adjustment.refine_extra_params = False
     options.mapper.bundle_adjustment.refine_principal_point = False
@@ -279,7 +290,8 @@ def _run(run: Run, cfg: SfmConfig) -> SfmResult:
         write_sift_matches(db_path, image_dir, camera, run.scene().video, keyframes, cfg)
     matching_s = time.perf_counter() - start
     start = time.perf_counter()
-    found = map_database(db_path, image_dir, out / "mapper", cfg, camera_file["calibrated"])
+    with run.progress(None, len(keyframes), f"sfm: {cfg.mapper} mapping") as bar:
+        found = map_database(db_path, image_dir, out / "mapper", cfg, lambda: bar.update())
     models = sorted(found.values(), key=lambda r: r.num_reg_images(), reverse=True)
     if not camera_file["calibrated"]:
         for rec in models:

@@ -85,6 +85,10 @@ class FuseConfig:
     """Grid step of the time-offset search before parabolic refinement."""
     max_rounds: int = 4
     """Most LM + outlier-rejection rounds."""
+    max_road_scale_spread: float = 0.5
+    """(max - min) / median of a model's road-plane scale beyond which the plane fits are taken as
+    wrong (measured: SfM's own scale drift 8-37% on the sample clips; wrong fits on real SfM points
+    of intersection spread 238%)."""
     max_uere_ratio: float = 3.0
     """SfM is rejected when it makes the GPS look this many times noisier than GPS alone does
     (measured: 0.9-1.5x with sound SfM on the three sample clips, 8x with a model whose scale
@@ -165,10 +169,17 @@ def road_view(cfg: FuseConfig) -> scale.RoadView:
     return scale.RoadView(*cfg.road_depression_deg, cfg.road_lateral_ratio, cfg.road_min_points, cfg.road_max_tilt_deg)
 
 
-def metric_poses(model: SfmModel, gps: Gps, rig: Rig, cfg: FuseConfig) -> tuple[np.ndarray, scale.LocalScale | None]:
+def metric_poses(model: SfmModel, gps: Gps, rig: Rig, cfg: FuseConfig, warnings: list[str]) -> tuple[np.ndarray, scale.LocalScale | None]:
     """Keyframe poses in metres: road-plane local scale where the road is seen, else a rough
-    GPS speed ratio (the Sim3 refines the average either way)."""
+    GPS speed ratio (the Sim3 refines the average either way). A road-plane scale that wanders
+    more than monocular SfM drifts is taken as planes fitted to other surfaces, and not used."""
     local = scale.local_scale(model, rig, road_view(cfg), cfg.scale_window_s, cfg.sfm_scale_sigma) if len(model.points) else None
+    if local is not None and local.drift > cfg.max_road_scale_spread:
+        warnings.append(
+            f"SfM model {model.model_id}: the road-plane scale spreads {100 * local.drift:.0f}% "
+            f"(> {100 * cfg.max_road_scale_spread:.0f}%); GPS speed scales it instead"
+        )
+        local = None
     step = local.scale if local is not None else np.full(len(model.t_s), scale.rough_scale(model, gps))
     return scale.rescale(model, step), local
 
@@ -347,13 +358,13 @@ def output_table(t_s: np.ndarray, poses: np.ndarray, sigma_xy_m: np.ndarray) -> 
     }  # fmt: skip
 
 
-def prepare_models(inputs: FuseInputs, cfg: FuseConfig):
+def prepare_models(inputs: FuseInputs, cfg: FuseConfig, warnings: list[str]):
     """Metric poses (road-plane or rough scale) of each model that spans some time."""
     metric = []
     for model in inputs.models:
         if model.duration_s <= 0:
             continue
-        poses, local = metric_poses(model, inputs.gps, inputs.rig, cfg)
+        poses, local = metric_poses(model, inputs.gps, inputs.rig, cfg, warnings)
         metric.append((model, poses, local))
     return metric
 
@@ -427,7 +438,7 @@ def prepare(run: Run, cfg: FuseConfig) -> Prepared:
     out_t = inputs.frame_t_s
     if len(out_t) == 0:
         out_t = np.arange(inputs.gps.t_s[0], inputs.gps.t_s[-1], 1.0 / NO_VIDEO_RATE_HZ)
-    metric = prepare_models(inputs, cfg)
+    metric = prepare_models(inputs, cfg, warnings)
     coverage = sum(m.duration_s for m, _, _ in metric) / max(float(out_t[-1] - out_t[0]), 1e-9)
     sync = sync_clock(inputs, [(m, p) for m, p, _ in metric], cfg)
     gps_all = inputs.gps.shifted(sync.offset_s)
