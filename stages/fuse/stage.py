@@ -65,8 +65,10 @@ class FuseConfig:
     """Planar prior: vertical motion in the vehicle frame, per sqrt(s)."""
     tilt_rad_rt_s: float = 0.01
     """Roll/pitch change per sqrt(s) (suspension motion)."""
-    yaw_rad_rt_s: float = 0.5
-    """Yaw change per sqrt(s) of the motion prior (loose: SfM or GPS shapes the turns)."""
+    yaw_rad_rt_s: float = 0.1
+    """Yaw change per sqrt(s) of the motion prior where SfM does not cover a step; GPS course and
+    positions shape the turns. 0.5 let 1 Hz GPS noise into the heading (curvy_road GPS-only: RPE
+    0.54 m, yaw 2.0 deg, a path the simulated car could not follow); 0.1: 0.33 m, 1.4 deg."""
     max_yaw_rate_rad_s: float = 1.0
     """Yaw change per step of the motion prior is at most this rate x dt (road cars turn < 1 rad/s)."""
     abs_tilt_rad: float = 0.05
