@@ -159,6 +159,13 @@ def write_images_and_rig(db: pycolmap.Database, camera: pycolmap.Camera, keyfram
         db.write_frame(frame, use_frame_id=True)
 
 
+def seeded_two_view_options(seed: int) -> pycolmap.TwoViewGeometryOptions:
+    """Two-view RANSAC with a fixed seed: COLMAP's default (-1) seeds it from the clock."""
+    options = pycolmap.TwoViewGeometryOptions()
+    options.ransac.random_seed = seed
+    return options
+
+
 def write_klt_matches(db_path: Path, camera: pycolmap.Camera, tracks: TrackTable, keyframes: list[int], cfg: SfmConfig) -> int:
     """KLT observations as keypoints; matches between keyframes within the window along tracks."""
     per_key = [tracks.at(k) for k in keyframes]
@@ -175,7 +182,7 @@ def write_klt_matches(db_path: Path, camera: pycolmap.Camera, tracks: TrackTable
                     pairs += 1
     pycolmap.geometric_verification(
         str(db_path), pycolmap.GeometricVerifierOptions(), pycolmap.ExistingMatchedPairingOptions(),
-        pycolmap.TwoViewGeometryOptions(),
+        seeded_two_view_options(cfg.seed),
     )  # fmt: skip
     return pairs
 
@@ -189,7 +196,10 @@ def write_sift_matches(db_path: Path, image_dir: Path, camera: pycolmap.Camera, 
             cv2.imwrite(str(image_dir / image_name(k)), frame)
     reader = pycolmap.ImageReaderOptions(camera_model=camera.model.name, camera_params=",".join(map(str, camera.params)))
     pycolmap.extract_features(str(db_path), str(image_dir), [image_name(k) for k in keyframes], pycolmap.CameraMode.SINGLE, reader)
-    pycolmap.match_sequential(str(db_path), pycolmap.FeatureMatchingOptions(), pycolmap.SequentialPairingOptions(overlap=cfg.match_window))
+    pycolmap.match_sequential(
+        str(db_path), pycolmap.FeatureMatchingOptions(), pycolmap.SequentialPairingOptions(overlap=cfg.match_window),
+        seeded_two_view_options(cfg.seed),
+    )
     return len(keyframes)
 
 
@@ -211,8 +221,9 @@ def map_database(
         options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
         options.mapper.abs_pose_max_error = options.mapper.filter_max_reproj_error = cfg.max_reprojection_error_px
         return pycolmap.incremental_mapping(
-            str(db_path), str(image_dir), str(out_dir), options, next_image_callback=on_image
-        )
+            str(db_path), str(image_dir), str(out_dir), options,
+            initial_image_pair_callback=lambda: (on_image(), on_image()), next_image_callback=on_image,
+        )  # fmt: skip
     options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads)
     options.mapper.num_threads = cfg.threads
     options.mapper.bundle_adjustment.refine_focal_length = False
@@ -260,6 +271,8 @@ def colmap_log(path: Path) -> Iterator[None]:
     try:
         yield
     finally:
+        for level in (pycolmap.logging.INFO, pycolmap.logging.WARNING, pycolmap.logging.ERROR):
+            pycolmap.logging.set_log_destination(level, "")  # close the file; a rerun opens its own
         pycolmap.logging.logtostderr, pycolmap.logging.alsologtostderr, pycolmap.logging.stderrthreshold = saved
 
 
