@@ -58,13 +58,8 @@ def test_every_injected_gps_outlier_in_the_clip_is_rejected(pipeline_run):
     assert all(np.any(np.abs(rejected - t) < 1e-3) for t in outliers)
 
 
-def test_the_simulated_car_follows_the_fused_trajectory_up_to_the_crash(pipeline_run, request):
+def test_the_simulated_car_follows_the_fused_trajectory_up_to_the_crash(pipeline_run):
     clip, run = pipeline_run
-    if clip.name == "curvy_road":
-        request.applymarker(pytest.mark.xfail(strict=True, reason=(
-            "its SfM breaks mid-clip (test_front_end_sample_clips), and the fused speed steps by "
-            "1 m/s at keyframes there: 10-15 m/s^2 the simulated car cannot follow"
-        )))  # fmt: skip
     fused, simulated = run.read_table("fuse", "trajectory.csv"), run.read_table("simulate", "trajectories.csv")
     before = fused["t_s"] < crash_facts(clip)["first_contact_t_s"]
     t = fused["t_s"][before]

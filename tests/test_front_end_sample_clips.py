@@ -14,7 +14,7 @@ from stages.track import TrackConfig
 CLIPS = sample_clip_dirs()
 KNOWN_SFM_FAILURES = {
     "curvy_road": "open country with few near static features: the model breaks mid-clip "
-    "(4.7% of path, 9.5 deg with the defaults; 0.3-17% as COLMAP's initial pair changes)",
+    "(5.3% of path, 17.5 deg with the defaults; 0.3-17% as COLMAP's initial pair changes)",
 }
 
 
