@@ -13,18 +13,17 @@ import time
 from pathlib import Path
 from typing import Callable
 
-from pipeline.config import SCENE_FILE
+from pipeline.config import SCENE_FILE, stage_config_from
 from pipeline.manifest import now_utc, package_versions
 from pipeline.registry import BY_NAME
 from pipeline.runner import prepare_run, run_stage
-from pipeline.config import stage_config_from
 from stages.artifacts import Run, write_json
 from stages.errors import InputError
 from stages.fuse import bench as fuse_bench
-from stages.ground_truth import camera_truth, vehicle_truth
-from stages.simulate import bench as simulate_bench
 from stages.gps import read_gps
+from stages.ground_truth import camera_truth, vehicle_truth
 from stages.sfm import pose_errors
+from stages.simulate import bench as simulate_bench
 
 SAMPLE_VIDEOS = Path(__file__).resolve().parents[1] / "sample_videos"
 

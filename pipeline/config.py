@@ -6,7 +6,7 @@ mapping of stage name to config fields, e.g. ``stages: {ingest: {gps_margin_s: 1
 from __future__ import annotations
 
 import os
-from dataclasses import asdict, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -86,7 +86,3 @@ def stage_config_from(name: str, fields: dict, source: Path, overrides: dict[str
     spec = next(s for s in STAGES if s.name == name)
     merged = {**fields, **(overrides or {})}
     return validate_record(source, TypeAdapter(spec.config), merged)
-
-
-def config_dict(config) -> dict:
-    return asdict(config)

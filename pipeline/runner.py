@@ -8,11 +8,10 @@ from dataclasses import asdict, is_dataclass
 from pathlib import Path
 from typing import Callable
 
-from pipeline.config import config_dict, load_scene, stage_config_from
+from pipeline.config import load_scene, stage_config_from
 from pipeline.manifest import Manifest, fingerprint, now_utc, sha256_file
 from pipeline.registry import BY_NAME, STAGES, StageSpec, stages_until
 from stages.artifacts import Run, to_jsonable, write_json
-from stages.errors import InputError
 from stages.scene import Scene
 
 Report = Callable[[str], None]
@@ -35,7 +34,7 @@ def prepare_run(clip_or_scene: Path, out: Path, quiet: bool) -> Run:
     manifest.data["inputs"] = {
         k: {"path": str(p), "sha256": sha256_file(p), "bytes": p.stat().st_size} for k, p in input_files(scene, scene_file).items()
     }
-    manifest.data["config"] = {s.name: config_dict(getattr(configs, s.name)) for s in STAGES}
+    manifest.data["config"] = {s.name: asdict(getattr(configs, s.name)) for s in STAGES}
     write_json(run.root / Run.SCENE, scene)
     manifest.save()
     return run
@@ -105,7 +104,7 @@ def run_one_stage(name: str, run_dir: Path, overrides: dict[str, str], force: bo
     recorded = manifest.data.get("config", {}).get(name, {})
     config = stage_config_from(name, recorded, run.root / Run.MANIFEST, overrides)
     if overrides:
-        manifest.data.setdefault("config", {})[name] = config_dict(config)
+        manifest.data.setdefault("config", {})[name] = asdict(config)
         run.root.mkdir(parents=True, exist_ok=True)
         manifest.save()
     run_stage(run, spec, config, force, report)

@@ -28,9 +28,6 @@ class Trajectory:
     def __len__(self) -> int:
         return len(self.t_s)
 
-    def xy(self) -> np.ndarray:
-        return np.column_stack([self.x, self.y])
-
     def until(self, t_end_s: float) -> "Trajectory":
         keep = self.t_s <= t_end_s
         return Trajectory(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))

@@ -19,10 +19,6 @@ class VideoInfo:
     t_s: np.ndarray
     """Presentation time of every frame from the container, seconds from the first frame."""
 
-    @property
-    def frames(self) -> int:
-        return len(self.t_s)
-
 
 def open_video(path: Path) -> cv2.VideoCapture:
     path = Path(path)

@@ -4,7 +4,6 @@ The clips' truth and GPS come from the clip generator without rendering (fast); 
 synthetic kind of stages/fuse/synthetic.py (unknown Sim3, +-8% scale drift, noise, road points),
 so these tests specify fuse itself, not the visual front end.
 """
-import dataclasses
 
 import gpxpy
 import numpy as np
