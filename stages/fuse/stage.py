@@ -93,8 +93,9 @@ class FuseConfig:
     of intersection spread 238%)."""
     max_uere_ratio: float = 3.0
     """SfM is rejected when it makes the GPS look this many times noisier than GPS alone does
-    (measured: 0.9-1.5x with sound SfM on the three sample clips, 8x with a model whose scale
-    drifted 37%; GPS alone fits its fixes more closely than the truth does, so sound SfM > 1x)."""
+    (measured: 0.9-1.5x with sound synthetic SfM on the three sample clips; 4.7x with curvy_road's
+    broken real model, 5.4x with a model turning away at 1.5 deg/s; GPS alone fits its fixes more
+    closely than the truth does, so sound SfM often shows > 1x)."""
 
 
 @dataclass
