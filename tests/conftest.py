@@ -21,6 +21,15 @@ def sample_clip_dirs() -> list[Path]:
     return sorted(p.parent for p in SAMPLE_VIDEOS.glob("*/scene.yaml"))
 
 
+@pytest.fixture(scope="session", params=sample_clip_dirs(), ids=lambda c: c.name)
+def pipeline_run(request, tmp_path_factory):
+    """One run of the whole pipeline per sample clip, shared by every test that reads it."""
+    from pipeline.runner import run_pipeline
+
+    clip = request.param
+    return clip, run_pipeline(clip, tmp_path_factory.mktemp(clip.name), None, False, True, lambda line: None)
+
+
 def write_video(path: Path, frames: int = 30, fps: float = 30.0, size=(160, 96)) -> Path:
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
     rng = np.random.default_rng(0)

@@ -1,23 +1,11 @@
-"""The whole pipeline on every sample clip, as `reenact run` does it, against the ground truth."""
+"""The whole pipeline on every sample clip (the `pipeline_run` fixture of conftest), against the truth."""
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
-from conftest import sample_clip_dirs
-from pipeline.runner import run_pipeline
 from stages import metrics
 from stages.artifacts import read_json
 from stages.ground_truth import crash_facts, gps_truth, vehicle_truth
-
-CLIPS = sample_clip_dirs()
-
-
-@pytest.fixture(scope="module", params=CLIPS, ids=[c.name for c in CLIPS])
-def pipeline_run(request, tmp_path_factory):
-    clip = request.param
-    run = run_pipeline(clip, tmp_path_factory.mktemp(clip.name), None, False, True, lambda line: None)
-    return clip, run
 
 
 def gps_floor_m(clip, duration_s: float) -> float:
