@@ -59,8 +59,12 @@ def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: 
 
 
 def flow_threshold(frame_t_s: np.ndarray, gps: Gps, flow: dict, speed_threshold_m_s: float):
-    """Flow threshold (px) = speed threshold x median(flow / speed) while driving; per-frame test."""
-    flow_px = np.interp(frame_t_s, flow["t_s"], flow["median_flow_px"])
+    """Flow threshold (px) = speed threshold x median(flow / speed) while driving; per-frame test.
+
+    Frames without a flow value (the first frame has no predecessor) are interpolated over, so
+    one NaN does not poison the median and with it every standstill."""
+    measured = np.isfinite(flow["median_flow_px"])
+    flow_px = np.interp(frame_t_s, flow["t_s"][measured], flow["median_flow_px"][measured])
     speed = np.interp(frame_t_s, gps.t_s, np.nan_to_num(gps.speed_m_s))
     driving = speed > DRIVING_M_S
     if driving.sum() < 10:
