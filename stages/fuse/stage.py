@@ -16,7 +16,7 @@ from stages import geometry
 from stages.artifacts import Run
 from stages.config import stage_config
 from stages.errors import InputError
-from stages.fuse import graph, scale, standstill, timesync
+from stages.fuse import graph, interpolate, scale, standstill, timesync
 from stages.fuse.export import write_maps
 from stages.fuse.inputs import FuseInputs, Gps, Rig, SfmModel, read_inputs
 from stages.geodesy import EnuFrame
@@ -286,8 +286,8 @@ def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], gps: Gps, rig: Ri
 
 
 def sfm_coverage(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """World-from-vehicle of the Sim3-aligned SfM at each node (SE(3)-interpolated between
-    keyframes), the rank of the model covering it (-1: none; the largest model wins overlaps),
+    """World-from-vehicle of the Sim3-aligned SfM at each node (spline-interpolated between
+    keyframes, interpolate.py), the rank of the model covering it (-1: none; the largest model wins overlaps),
     and whether its keyframe interval is short enough to trust the interpolated translation.
 
     A keyframe interval longer than KEY_GAP_FACTOR x the model's median is not: parallax-chosen
@@ -301,7 +301,7 @@ def sfm_coverage(node_t_s: np.ndarray, models: list[MetricModel], rig: Rig) -> t
         inside = (node_t_s >= m.model.t_s[0]) & (node_t_s <= m.model.t_s[-1])
         k = np.clip(np.searchsorted(m.model.t_s, node_t_s, side="right") - 1, 0, len(m.model.t_s) - 2)
         interval = np.diff(m.model.t_s)
-        wfc = geometry.interpolate_poses(m.model.t_s, m.alignment.world_from_cam, node_t_s[inside])
+        wfc = interpolate.smooth_poses(m.model.t_s, m.alignment.world_from_cam, node_t_s[inside], KEY_GAP_FACTOR)
         poses[inside] = wfc @ geometry.invert(rig.vehicle_from_cam)
         owner[inside] = rank
         short[inside] = interval[k[inside]] <= KEY_GAP_FACTOR * np.median(interval)

@@ -1,0 +1,39 @@
+"""Keyframe interpolation of fuse (stages/fuse/interpolate.py): continuous speed, no ringing at an impact."""
+import numpy as np
+
+from stages import geometry
+from stages.fuse.interpolate import smooth_poses
+
+FRAME_S = 1 / 30
+
+
+def straight_line(position_m: np.ndarray) -> np.ndarray:
+    """Camera poses (identity rotation) along x at the given positions."""
+    return geometry.pose(np.tile(np.eye(3), (len(position_m), 1, 1)), np.column_stack([position_m, 0 * position_m, 0 * position_m]))
+
+
+def speed_of(poses: np.ndarray, t_s: np.ndarray) -> np.ndarray:
+    return np.gradient(poses[:, 0, 3], t_s)
+
+
+def test_a_braking_car_keeps_a_continuous_speed_between_keyframes():
+    # 12 m/s braking at 3 m/s^2, keyframes every 0.3 s: the geodesic's speed saw-tooths by 0.9 m/s
+    t_key, t = np.arange(0.0, 3.01, 0.3), np.arange(0.0, 3.0, FRAME_S)
+    keys = straight_line(12 * t_key - 1.5 * t_key**2)
+    true_speed = 12 - 3 * t
+    smooth = speed_of(smooth_poses(t_key, keys, t, gap_factor=3.0), t)
+    geodesic = speed_of(geometry.interpolate_poses(t_key, keys, t), t)
+    assert np.abs(smooth - true_speed)[1:-1].max() < 0.02
+    assert np.abs(geodesic - true_speed).max() > 0.4
+
+
+def test_an_impact_splits_the_spline_instead_of_ringing():
+    # 10 m/s, then 2 m/s after an impact at a keyframe; keyframes 1 m apart (parallax)
+    before, after = np.arange(0.0, 1.0, 0.1), 1.0 + np.arange(0.0, 2.01, 0.5)
+    t_key = np.concatenate([before, after])
+    position = np.concatenate([10 * before, 10 + 2 * (after - 1.0)])
+    t = np.arange(0.0, t_key[-1], FRAME_S)
+    speed = speed_of(smooth_poses(t_key, straight_line(position), t, gap_factor=6.0), t)
+    after_impact = t > 1.0 + FRAME_S
+    assert np.abs(speed[after_impact] - 2.0).max() < 0.05  # no undershoot, no negative speed
+    assert np.abs(speed[t < 1.0 - FRAME_S] - 10.0).max() < 0.05
