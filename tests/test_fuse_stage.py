@@ -189,3 +189,27 @@ def test_sfm_that_disagrees_with_gps_is_not_fused(tmp_path):
     assert result.mode == "gps_only" and result.mode_reason == "SfM disagrees with GPS"
     errors = metrics.trajectory_errors(run.read_table("fuse", "trajectory.csv"), truth_of(clip))
     assert errors.ate_m <= gps_floor_m(clip) + 0.5
+
+
+def heading_drifted(poses: np.ndarray, t_s: np.ndarray, vehicle_from_cam: np.ndarray, rate_rad_s: float) -> np.ndarray:
+    """Camera poses whose relative motion turns by an extra rate_rad_s x dt per frame about the
+    vehicle's up axis: monocular SfM's rotation drift (the path turns with the heading)."""
+    vehicle = poses @ geometry.invert(vehicle_from_cam)
+    steps = geometry.pose(geometry.rotation_z(rate_rad_s * np.diff(t_s)), np.zeros((len(t_s) - 1, 3)))
+    steps = steps @ geometry.invert(vehicle[:-1]) @ vehicle[1:]
+    out = [vehicle[0]]
+    for step in steps:
+        out.append(out[-1] @ step)
+    return np.array(out) @ vehicle_from_cam
+
+
+def test_a_slow_sfm_heading_drift_is_measured_and_removed(tmp_path):
+    clip = build_clip("curvy_road")
+    run = Run(tmp_path / "drift")
+    write_ingest(run, clip)
+    t, mount = clip.frame_times_s, np.asarray(clip.camera_spec().mount.vehicle_from_cam())
+    write_synthetic_sfm(run, t, heading_drifted(clip.world_from_cam(t), t, mount, np.radians(0.5)), mount, SfmFaults(), seed=1)
+    result = fuse(run, FuseConfig())
+    assert result.mode == "fused" and abs(result.sfm_models[0].heading_drift_deg_s - 0.5) < 0.1
+    errors = metrics.trajectory_errors(run.read_table("fuse", "trajectory.csv"), truth_of(clip))
+    assert errors.ate_m <= gps_floor_m(clip) + 0.3 and errors.rpe_m <= 0.15 and errors.yaw_rms_deg <= 0.5

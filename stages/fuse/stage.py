@@ -16,7 +16,7 @@ from stages import geometry
 from stages.artifacts import Run
 from stages.config import stage_config
 from stages.errors import InputError
-from stages.fuse import graph, interpolate, scale, standstill, timesync
+from stages.fuse import drift, graph, interpolate, scale, standstill, timesync
 from stages.fuse.export import write_maps
 from stages.fuse.inputs import FuseInputs, Gps, Rig, SfmModel, read_inputs
 from stages.geodesy import EnuFrame
@@ -113,6 +113,8 @@ class ModelStats:
     """Scale the GPS Sim3 applied on top of the road-plane scale (1 = the two agree)."""
     sim3_rms_m: float
     """Horizontal RMS GPS residual of the Sim3-only alignment (inliers)."""
+    heading_drift_deg_s: float
+    """Heading drift against the GPS course removed from the model (0: none significant)."""
 
 
 @dataclass
@@ -157,6 +159,8 @@ class MetricModel:
     model: SfmModel
     local: scale.LocalScale | None
     alignment: scale.Alignment
+    heading_drift_rad_s: float
+    """Heading drift rate removed from the model before the final alignment (0: none significant)."""
 
     def step_rel_sigma(self, gps: Gps, fallback: float) -> np.ndarray:
         """Relative sigma of each keyframe step's length: the larger of the road-plane scatter and
@@ -372,6 +376,19 @@ def prepare_models(inputs: FuseInputs, cfg: FuseConfig, warnings: list[str]):
     return metric
 
 
+def without_heading_drift(alignment: scale.Alignment, gps: Gps, rig: Rig, cfg: FuseConfig, model_id: int, warnings) -> tuple[np.ndarray, float]:
+    """The aligned keyframe poses with a significant heading drift removed (drift.py), and its rate."""
+    world_from_vehicle = alignment.world_from_cam @ geometry.invert(rig.vehicle_from_cam)
+    found = drift.heading_drift(alignment.t_key_s, world_from_vehicle, gps, rig.antenna_m, standstill.DRIVING_M_S, cfg.huber_k)
+    if found is None or not found.significant:
+        return alignment.world_from_cam, 0.0
+    warnings.append(
+        f"SfM model {model_id}: heading drifts {np.degrees(found.rate_rad_s):+.2f} deg/s "
+        f"(+- {np.degrees(found.sigma_rad_s):.2f}) against the GPS course; removed"
+    )
+    return drift.remove_drift(alignment.t_key_s, world_from_vehicle, found.rate_rad_s) @ rig.vehicle_from_cam, found.rate_rad_s
+
+
 def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarray, path, warnings) -> list[MetricModel]:
     """Per model: Sim3 to GPS, Doppler local-scale correction, Sim3 again; direction checked."""
     out = []
@@ -382,9 +399,10 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
             warnings.append(f"SfM model {model.model_id} overlaps fewer than three GPS fixes; not used")
             continue
         scale.check_direction(alignment, gps, sigma_h0, rig, path)
+        world_from_cam, drift_rad_s = without_heading_drift(alignment, gps, rig, cfg, model.model_id, warnings)
         window_s = max(cfg.scale_window_s, 3 * gps.period_s)
-        correction = scale.doppler_correction(alignment.world_from_cam, model.t_s, gps, window_s, standstill.DRIVING_M_S)
-        corrected = scale.rescale(replace(model, world_from_cam=alignment.world_from_cam), correction)
+        correction = scale.doppler_correction(world_from_cam, model.t_s, gps, window_s, standstill.DRIVING_M_S)
+        corrected = scale.rescale(replace(model, world_from_cam=world_from_cam), correction)
         doppler = bool(np.any(correction != 1.0))
         alignment = scale.align_to_gps(
             corrected, model.t_s, gps, sigma_h0, rig, cfg.huber_k, cfg.outlier_gate_sigma, with_scale=not doppler
@@ -397,7 +415,7 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
                 "of fixes inliers): a degenerate reconstruction; not used"
             )
             continue
-        out.append(MetricModel(model, local, alignment))
+        out.append(MetricModel(model, local, alignment, drift_rad_s))
     return out
 
 
@@ -416,6 +434,7 @@ def model_stats(m: MetricModel) -> ModelStats:
         scale_drift=m.local.drift if m.local is not None else 0.0,
         gps_scale_correction=a.scale,
         sim3_rms_m=float(np.sqrt(np.mean(a.residual_m[a.inlier] ** 2))),
+        heading_drift_deg_s=float(np.degrees(m.heading_drift_rad_s)),
     )
 
 
