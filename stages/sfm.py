@@ -36,8 +36,11 @@ COLMAP_FROM_OPENCV_PX = 0.5
 class SfmConfig:
     mapper: Literal["incremental", "global"] = "incremental"
     matcher: Literal["klt", "sift"] = "klt"
-    keyframe_parallax_px: float = 12.0
-    """A new keyframe when the tracks' median displacement since the last keyframe reaches this."""
+    keyframe_parallax_px: float = 8.0
+    """A new keyframe when the tracks' median displacement since the last keyframe reaches this.
+    In open country the median is set by far points while near ones die within a few frames;
+    at 12 px the curvy_road model broke (8.5% of path) unless the initial pair was lucky, at
+    8 px every initial pair tried gave 0.30-0.34% (intersection and rear_end 0.2% at both)."""
     keyframe_min_overlap: float = 0.5
     """... or when fewer than this fraction of the tracks joining the last two keyframes remain."""
     match_window: int = 6
@@ -49,9 +52,23 @@ class SfmConfig:
     init_min_tri_angle_deg: float = 8.0
     """Smallest median triangulation angle of the initial pair (COLMAP's default is 16)."""
     max_reprojection_error_px: float = 1.0
-    """Largest reprojection error of an inlier when registering a keyframe and of a kept point;
-    matched to KLT's sub-pixel tracks (COLMAP's 12 px / 4 px suit SIFT, and let wrong
-    registrations through on a low-texture country road)."""
+    """Largest reprojection error of a kept point; matched to KLT's sub-pixel tracks (COLMAP's
+    4 px suits SIFT, and lets wrong points through on a low-texture country road)."""
+    registration_max_error_px: float = 4.0
+    """Largest reprojection error of an inlier when registering a keyframe (its first pose
+    estimate, before bundle adjustment). At 1 px curvy_road split into five models (the
+    points a new keyframe sees have drifted by 1-4 px until bundle adjustment); at 2 px into
+    overlapping wrong ones; at 4 px, with points still filtered at 1 px, one model."""
+    min_tri_angle_deg: float = 0.5
+    """Smallest triangulation angle of a created or kept point (COLMAP's 1.5 discards the far
+    points that carry the scale along a straight road: curvy_road 0.30% of path at 0.5,
+    0.54% at 1.5)."""
+    init_pair_candidates: int = 2
+    """Initial pairs tried: COLMAP's own choice, then early wide pairs (``early_init_pairs``);
+    the model explaining the most observations wins (``model_support``). Each costs a full
+    mapping (sfm wall time 27 -> 47 s on intersection at 2). With 12 px keyframes COLMAP's pick
+    broke curvy_road (8.5% of path) and the early pair gave 0.31%; with 10 px the widest early
+    pair, (1, 7), broke too (4.2%) and only a third, (2, 8), was sound (0.41%; 86 s at 3)."""
     seed: int = 0
     """COLMAP's random seed, for reproducible models."""
     threads: int = 1
@@ -211,25 +228,86 @@ def map_database(
     pycolmap.set_random_seed(cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     if cfg.mapper == "incremental":
-        options = pycolmap.IncrementalPipelineOptions(
-            extract_colors=False, multiple_models=True, min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads
-        )
-        options.mapper.num_threads = cfg.threads
-        options.ba_refine_focal_length = options.ba_refine_extra_params = options.ba_refine_principal_point = False
-        options.mapper.abs_pose_refine_focal_length = options.mapper.abs_pose_refine_extra_params = False
-        options.mapper.init_max_forward_motion = cfg.init_max_forward_motion
-        options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
-        options.mapper.abs_pose_max_error = options.mapper.filter_max_reproj_error = cfg.max_reprojection_error_px
-        return pycolmap.incremental_mapping(
-            str(db_path), str(image_dir), str(out_dir), options,
-            initial_image_pair_callback=lambda: (on_image(), on_image()), next_image_callback=on_image,
-        )  # fmt: skip
+        return map_incremental(db_path, image_dir, out_dir, cfg, on_image)
     options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads)
     options.mapper.num_threads = cfg.threads
     options.mapper.bundle_adjustment.refine_focal_length = False
     options.mapper.bundle_adjustment.refine_extra_params = False
     options.mapper.bundle_adjustment.refine_principal_point = False
     return pycolmap.global_mapping(str(db_path), str(image_dir), str(out_dir), options)
+
+
+def incremental_options(cfg: SfmConfig, init_pair: tuple[int, int] | None) -> pycolmap.IncrementalPipelineOptions:
+    """COLMAP's incremental mapper set up for calibrated KLT tracks along a drive."""
+    options = pycolmap.IncrementalPipelineOptions(
+        extract_colors=False, multiple_models=init_pair is None, min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads
+    )
+    if init_pair is not None:  # a forced pair would seed every further model too
+        options.init_image_id1, options.init_image_id2 = init_pair
+    # Registering from 2D-2D matches alone took 190 of curvy_road's 206 s and placed a stretch
+    # of far-field keyframes 3-5 deg off; a keyframe that PnP cannot place starts a new model.
+    options.structure_less_registration_fallback = False
+    options.mapper.num_threads = cfg.threads
+    options.ba_refine_focal_length = options.ba_refine_extra_params = options.ba_refine_principal_point = False
+    options.mapper.abs_pose_refine_focal_length = options.mapper.abs_pose_refine_extra_params = False
+    options.mapper.init_max_forward_motion = cfg.init_max_forward_motion
+    options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
+    options.mapper.abs_pose_max_error = cfg.registration_max_error_px
+    options.mapper.filter_max_reproj_error = cfg.max_reprojection_error_px
+    options.mapper.filter_min_tri_angle = options.triangulation.min_angle = cfg.min_tri_angle_deg
+    # Near-road KLT tracks die within a few frames and often link just two keyframes; they are
+    # the points that fix the scale (curvy_road, 12 px keyframes: 1.5% of path without, 0.83% with).
+    options.triangulation.ignore_two_view_tracks = False
+    return options
+
+
+def early_init_pairs(db_path: Path, cfg: SfmConfig) -> list[tuple[int, int]]:
+    """Well-conditioned initial pairs at the start of the drive: from each of the first
+    keyframes, the widest verified calibrated pair (essential matrix) that still keeps
+    COLMAP's ``init_min_num_inliers``; a wide baseline gives the initial points depth."""
+    min_inliers = pycolmap.IncrementalMapperOptions().init_min_num_inliers
+    with pycolmap.Database.open(str(db_path)) as db:
+        pair_ids, geometries = db.read_two_view_geometries()
+    widest: dict[int, int] = {}
+    for pair_id, geometry in zip(pair_ids, geometries):
+        i, j = pycolmap.pair_id_to_image_pair(pair_id)
+        calibrated = geometry.config == pycolmap.TwoViewGeometryConfiguration.CALIBRATED
+        if calibrated and len(geometry.inlier_matches) >= min_inliers:
+            widest[i] = max(widest.get(i, j), j)
+    return [(i, widest[i]) for i in sorted(widest)[: max(cfg.init_pair_candidates - 1, 0)]]
+
+
+def model_support(models: dict[int, pycolmap.Reconstruction]) -> tuple[int, int]:
+    """How much of the data a candidate's largest model explains: keyframes registered, then
+    observations kept within the reprojection limit. A model that bent at a weak stretch keeps
+    fewer tracks consistent (curvy_road, 10 px keyframes: COLMAP's pick 21.7k observations and
+    8.4% of path; early pairs 26.6-26.8k and 0.31-0.44%)."""
+    if not models:
+        return 0, 0
+    best = max(models.values(), key=lambda r: r.num_reg_images())
+    return best.num_reg_images(), best.compute_num_observations()
+
+
+def map_incremental(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, on_image: Callable[[], None]
+) -> dict[int, pycolmap.Reconstruction]:
+    """Incremental mapping from each candidate initial pair; the best-supported result is kept.
+
+    The model COLMAP grows depends strongly on its initial pair where the geometry is weak
+    (curvy_road at 12 px keyframes: 8.5% of path from COLMAP's pick, 0.31% from an early one);
+    only internal evidence chooses, never ground truth or GPS.
+    """
+    best: dict[int, pycolmap.Reconstruction] = {}
+    for k, init_pair in enumerate([None, *early_init_pairs(db_path, cfg)]):
+        pycolmap.set_random_seed(cfg.seed)
+        (out_dir / str(k)).mkdir(parents=True, exist_ok=True)
+        found = pycolmap.incremental_mapping(
+            str(db_path), str(image_dir), str(out_dir / str(k)), incremental_options(cfg, init_pair),
+            initial_image_pair_callback=lambda: (on_image(), on_image()), next_image_callback=on_image,
+        )  # fmt: skip
+        if model_support(found) > model_support(best):
+            best = found
+    return best
 
 
 def refine_intrinsics(rec: pycolmap.Reconstruction) -> None:

@@ -10,10 +10,8 @@ from stages.sfm import pose_errors
 from stages.track import TrackConfig
 
 CLIPS = sample_clip_dirs()
-KNOWN_SFM_FAILURES = {
-    "curvy_road": "open country with few near static features: the model breaks mid-clip "
-    "(5.3% of path, 17.5 deg with the defaults; 0.3-17% as COLMAP's initial pair changes)",
-}
+KNOWN_SFM_FAILURES: dict[str, str] = {}
+"""Clips whose SfM is known to miss the accuracy bar, with the reason (a strict xfail)."""
 
 
 def test_there_are_sample_clips():

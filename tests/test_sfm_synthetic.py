@@ -53,8 +53,9 @@ def test_an_unknown_camera_is_recovered_from_a_field_of_view_guess(tmp_path):
     import pycolmap
 
     focal = pycolmap.Reconstruction(str(tmp_path / "sfm" / "model" / "0")).cameras[1].params[0]
-    # The guess was 15% off; forward motion constrains focal length only weakly.
-    assert focal == pytest.approx(400.0, rel=0.05)
+    # The guess was 15% off; forward motion constrains focal length only weakly (371 with 8 px
+    # keyframes, 408 with 12 px: the denser keyframes that keep curvy_road's model whole).
+    assert focal == pytest.approx(400.0, rel=0.1)
     assert errors(run, truth).rotation_rms_deg < 0.5
 
 
@@ -63,3 +64,14 @@ def test_a_camera_that_never_moves_is_an_error(tmp_path):
     with pytest.raises(InputError, match="no parallax"):
         run_sfm(run)
     assert not (tmp_path / "sfm").exists()
+
+
+def test_candidate_initial_pairs_start_the_drive_and_the_best_supported_model_is_kept(tmp_path):
+    run, truth = make_sfm_run(tmp_path)
+    result = run_sfm(run, init_pair_candidates=3)
+    pairs = sfm.early_init_pairs(tmp_path / "sfm" / "database.db", sfm.SfmConfig(init_pair_candidates=3))
+    assert [i for i, _ in pairs] == [1, 2] and all(j > i + 1 for i, j in pairs)
+    assert sfm.model_support({}) == (0, 0)
+    assert result.registered_fraction == 1.0
+    error = errors(run, truth)
+    assert error.centre_rms_fraction_of_path < 0.005 and error.rotation_rms_deg < 0.5
