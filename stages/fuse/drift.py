@@ -28,6 +28,9 @@ class HeadingDrift:
     rate_rad_s: float
     sigma_rad_s: float
     fixes: int
+    course_sigma_rad: float
+    """Robust (MAD) scatter of the course about the drift line: the course noise, with SfM's
+    heading noise in it, free of the road's curvature."""
 
     @property
     def significant(self) -> bool:
@@ -56,7 +59,7 @@ def heading_drift(t_key_s, world_from_vehicle, gps: Gps, antenna_m: np.ndarray, 
         scale = MAD_TO_SIGMA * np.median(np.abs(res)) + 1e-9
         weights = np.sqrt(huber_weights(res / scale, huber_k))
     sigma = scale / np.sqrt(np.sum(weights**2 * t**2))
-    return HeadingDrift(float(coef[1]), float(sigma), int(use.sum()))
+    return HeadingDrift(float(coef[1]), float(sigma), int(use.sum()), float(scale))
 
 
 def remove_drift(t_key_s: np.ndarray, world_from_vehicle: np.ndarray, rate_rad_s: float) -> np.ndarray:

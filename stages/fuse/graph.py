@@ -64,6 +64,10 @@ class Problem:
     prior: MotionPrior
     sfm_steps: list[tuple[int, int, np.ndarray, float, float]] = field(default_factory=list)
     """(node a, node b, relative vehicle pose a->b, rotation sigma rad, translation sigma m)."""
+    speed_step_m: np.ndarray | None = None
+    """(n-1,) forward step from GPS speed where ``step`` carries SfM's translation (NaN elsewhere:
+    there ``step`` carries it), and its sigma."""
+    speed_step_sigma_m: np.ndarray | None = None
 
 
 def key(i: int) -> int:
@@ -83,6 +87,20 @@ def motion_factors(p: Problem) -> list:
             p.step_rot_sigma_rad[i], [p.forward_sigma_m[i], p.prior.lateral_m * root[i], p.prior.vertical_m * root[i]]
         ])  # fmt: skip
         out.append(gtsam.BetweenFactorPose3(key(i), key(i + 1), gtsam.Pose3(p.step[i]), gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
+    return out
+
+
+def speed_factors(p: Problem) -> list:
+    """Forward-only steps from GPS speed beside SfM's interpolated translation: between keyframes
+    the spline follows their position noise (0.7% of a step on curvy_road, 0.16 m/s), which the
+    speed, interpolated between fixes at its own noise, averages down."""
+    if p.speed_step_m is None:
+        return []
+    out = []
+    for i in np.flatnonzero(np.isfinite(p.speed_step_m) & ~p.still_step):
+        sigmas = np.array([LOOSE] * 3 + [p.speed_step_sigma_m[i], LOOSE, LOOSE])
+        step = gtsam.Pose3(gtsam.Rot3(), np.array([p.speed_step_m[i], 0.0, 0.0]))
+        out.append(gtsam.BetweenFactorPose3(key(i), key(i + 1), step, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
     return out
 
 
@@ -121,7 +139,7 @@ def sfm_factors(p: Problem) -> list:
 
 def build(p: Problem, use_gps: np.ndarray, uere_m: tuple[float, float], huber_k: float) -> gtsam.NonlinearFactorGraph:
     graph = gtsam.NonlinearFactorGraph()
-    for factor in motion_factors(p) + attitude_factors(p, huber_k) + gps_factors(p, use_gps, uere_m, huber_k) + sfm_factors(p):
+    for factor in motion_factors(p) + speed_factors(p) + attitude_factors(p, huber_k) + gps_factors(p, use_gps, uere_m, huber_k) + sfm_factors(p):
         graph.add(factor)
     return graph
 

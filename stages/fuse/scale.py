@@ -223,16 +223,31 @@ def speed_ratio(world_from_cam: np.ndarray, t_key_s: np.ndarray, gps: Gps, drivi
     return gps.t_s[use], np.interp(gps.t_s[use], t_mid, speed) / gps.speed_m_s[use]
 
 
-def doppler_correction(world_from_cam, t_key_s, gps: Gps, window_s: float, driving_m_s: float) -> np.ndarray:
-    """Per-keyframe scale correction 1 / median(SfM / Doppler speed ratio) over fixes within
-    +-window/2 (at least the nearest three fixes): the unbiased local scale that the road plane,
-    which lags the drift, cannot give. Ones where the log has no speed."""
-    t_fix, ratio = speed_ratio(world_from_cam, t_key_s, gps, driving_m_s)
-    if len(ratio) < 3:
+def along_track_m(world_from_cam: np.ndarray) -> np.ndarray:
+    """Distance travelled by the camera centre up to each keyframe (model units)."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(world_from_cam[:, :3, 3], axis=0), axis=1))])
+
+
+def doppler_correction(world_from_cam, t_key_s, gps: Gps, driving_m_s: float) -> np.ndarray:
+    """Per-keyframe scale correction from GPS Doppler speed, log-linear between fixes.
+
+    At each fix j where the car drives, r_j = v_j T / (SfM distance over t_j +- T/2), T the GPS
+    period: the SfM speed averaged over several keyframe steps (one step is 0.7% noisy on
+    curvy_road, its 1 s chords drift smoothly) against the Doppler speed (0.4% at 20 m/s).
+    log r is interpolated linearly to the keyframes and held beyond the first / last fix, so the
+    scale changes smoothly at the rate GPS resolves it. A median over a window of fixes instead
+    steps the scale wherever a fix enters the window, and the speed with it (curvy_road, real
+    front end: fused RPE 0.19 -> 0.16 m, speed RMS 0.19 -> 0.14 m/s; intersection RPE 0.12 ->
+    0.14 m and rear_end 0.02 -> 0.04 m, where a chord across braking or an impact is unlike the
+    instantaneous Doppler speed). Ones where fewer than three fixes qualify."""
+    half_s = gps.period_s / 2
+    driving = np.nan_to_num(gps.speed_m_s) > driving_m_s
+    use = (gps.t_s - half_s >= t_key_s[0]) & (gps.t_s + half_s <= t_key_s[-1]) & driving
+    if use.sum() < 3:
         return np.ones(len(t_key_s))
-    dist = np.abs(t_key_s[:, None] - t_fix[None, :])
-    near = (dist <= window_s / 2) | (dist <= np.sort(dist, axis=1)[:, 2:3])
-    return 1.0 / np.nanmedian(np.where(near, ratio[None, :], np.nan), axis=1)
+    t_fix, distance = gps.t_s[use], along_track_m(world_from_cam)
+    chord = np.interp(t_fix + half_s, t_key_s, distance) - np.interp(t_fix - half_s, t_key_s, distance)
+    return np.exp(np.interp(t_key_s, t_fix, np.log(gps.speed_m_s[use] * 2 * half_s / chord)))
 
 
 def speed_scale_scatter(world_from_cam, t_key_s, gps: Gps, driving_m_s: float) -> float | None:

@@ -161,6 +161,8 @@ class MetricModel:
     alignment: scale.Alignment
     heading_drift_rad_s: float
     """Heading drift rate removed from the model before the final alignment (0: none significant)."""
+    course_sigma_rad: float | None
+    """GPS course noise measured against the model's heading (None: too few moving fixes)."""
 
     def step_rel_sigma(self, gps: Gps, fallback: float) -> np.ndarray:
         """Relative sigma of each keyframe step's length: the larger of the road-plane scatter and
@@ -216,12 +218,26 @@ def smoothed_heading(t_s: np.ndarray, gps: Gps) -> np.ndarray:
     return np.interp(t_s, gps.t_s, yaw)
 
 
-def course_headings(node_t_s: np.ndarray, gps_node: np.ndarray, gps: Gps, init: np.ndarray, rig: Rig, floor_rad: float):
-    """Vehicle heading measured by the Doppler course at each fix node, corrected for the lever arm.
+def course_noise_rad(gps: Gps, moving: np.ndarray, models: list[MetricModel]) -> float | None:
+    """Sigma of the GPS course. With SfM: the scatter of the course about the largest model's
+    heading (drift.py), which follows the road's curvature. Without: MAD of second differences
+    / sqrt 6, which counts changes of turn rate as noise (curvy_road: 1.68 deg against the
+    generator's 0.8 deg, so GPS positions outweighed the course and bent the heading, yaw RMS
+    0.54 deg; about the SfM heading: 0.95 deg, yaw RMS 0.27 deg)."""
+    measured = [m.course_sigma_rad for m in models if m.course_sigma_rad is not None]
+    if measured:
+        return measured[0]
+    if moving.sum() <= 3:
+        return None
+    return scale.MAD_TO_SIGMA * float(np.median(np.abs(np.diff(np.unwrap(gps.course_yaw_rad[moving]), 2)))) / np.sqrt(6)
+
+
+def course_headings(node_t_s: np.ndarray, gps_node: np.ndarray, gps: Gps, init: np.ndarray, rig: Rig, models, floor_rad: float):
+    """Vehicle heading measured by the Doppler course at each fix node, corrected for the lever
+    arm, and its sigma (course_noise_rad, at least ``floor_rad``).
 
     The antenna moves at v_ref + w x r: in the vehicle frame (v - w r_y, w r_x), so the course
     leads the heading by beta = atan2(w r_x, v - w r_y) in a turn (w from the initial yaw rate).
-    Sigma is the course noise measured from the log (MAD of second differences / sqrt 6).
     """
     yaw = np.full(len(node_t_s), np.nan)
     moving = np.isfinite(gps.course_yaw_rad) & (np.nan_to_num(gps.speed_m_s) > standstill.DRIVING_M_S)
@@ -229,10 +245,8 @@ def course_headings(node_t_s: np.ndarray, gps_node: np.ndarray, gps: Gps, init: 
         return yaw, floor_rad
     rate = np.gradient(np.unwrap(geometry.yaw_pitch_roll(init[:, :3, :3])[:, 0]), node_t_s)[gps_node]
     beta = np.arctan2(rate * rig.antenna_m[0], gps.speed_m_s - rate * rig.antenna_m[1])
-    course = np.unwrap(gps.course_yaw_rad[moving])
-    sigma = max(scale.MAD_TO_SIGMA * np.median(np.abs(np.diff(course, 2))) / np.sqrt(6), floor_rad) if moving.sum() > 3 else floor_rad
     yaw[gps_node[moving]] = (gps.course_yaw_rad - beta)[moving]
-    return yaw, float(sigma)
+    return yaw, max(course_noise_rad(gps, moving, models) or floor_rad, floor_rad)
 
 
 def gps_initial(node_t_s: np.ndarray, gps: Gps, rig: Rig) -> np.ndarray:
@@ -316,7 +330,8 @@ def motion_steps(node_t_s, init, owner, short, forward_m, forward_sigma_m, model
     """Motion prior per node pair. Inside a model: the SfM relative rotation interpolated between
     keyframes (sigma of one keyframe step scaled by sqrt of the step's share), and within short
     keyframe intervals its translation too (forward sigma that of the model's scale). Elsewhere:
-    identity rotation, and no sideways or vertical motion with the forward step from GPS speed."""
+    identity rotation, and no sideways or vertical motion with the forward step from GPS speed.
+    Also returns where the step's translation is SfM's (there the GPS speed gets its own factor)."""
     dt = np.diff(node_t_s)
     sfm_rel = geometry.invert(init[:-1]) @ init[1:]
     rotating = (owner[:-1] >= 0) & (owner[:-1] == owner[1:])
@@ -336,7 +351,7 @@ def motion_steps(node_t_s, init, owner, short, forward_m, forward_sigma_m, model
         own &= moving
         rel = float(np.median(m.step_rel_sigma(gps, cfg.sfm_scale_sigma))) * np.sqrt(max(1.0, cfg.scale_window_s / key_dt))
         sigma_fwd[own] = np.hypot(rel * np.abs(steps[own, 0, 3]), cfg.sfm_floor_sigma_m * np.sqrt(dt[own] / key_dt))
-    return steps, rot_sigma, sigma_fwd
+    return steps, rot_sigma, sigma_fwd, moving
 
 
 def nearest(sorted_t_s: np.ndarray, t_s: np.ndarray) -> np.ndarray:
@@ -376,17 +391,21 @@ def prepare_models(inputs: FuseInputs, cfg: FuseConfig, warnings: list[str]):
     return metric
 
 
-def without_heading_drift(alignment: scale.Alignment, gps: Gps, rig: Rig, cfg: FuseConfig, model_id: int, warnings) -> tuple[np.ndarray, float]:
-    """The aligned keyframe poses with a significant heading drift removed (drift.py), and its rate."""
+def without_heading_drift(alignment: scale.Alignment, gps: Gps, rig: Rig, cfg: FuseConfig, model_id: int, warnings):
+    """The aligned keyframe poses with a significant heading drift removed (drift.py), its rate,
+    and the course noise about the drift line (None when too few fixes move)."""
     world_from_vehicle = alignment.world_from_cam @ geometry.invert(rig.vehicle_from_cam)
     found = drift.heading_drift(alignment.t_key_s, world_from_vehicle, gps, rig.antenna_m, standstill.DRIVING_M_S, cfg.huber_k)
-    if found is None or not found.significant:
-        return alignment.world_from_cam, 0.0
+    if found is None:
+        return alignment.world_from_cam, 0.0, None
+    if not found.significant:
+        return alignment.world_from_cam, 0.0, found.course_sigma_rad
     warnings.append(
         f"SfM model {model_id}: heading drifts {np.degrees(found.rate_rad_s):+.2f} deg/s "
         f"(+- {np.degrees(found.sigma_rad_s):.2f}) against the GPS course; removed"
     )
-    return drift.remove_drift(alignment.t_key_s, world_from_vehicle, found.rate_rad_s) @ rig.vehicle_from_cam, found.rate_rad_s
+    removed = drift.remove_drift(alignment.t_key_s, world_from_vehicle, found.rate_rad_s) @ rig.vehicle_from_cam
+    return removed, found.rate_rad_s, found.course_sigma_rad
 
 
 def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarray, path, warnings) -> list[MetricModel]:
@@ -399,9 +418,8 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
             warnings.append(f"SfM model {model.model_id} overlaps fewer than three GPS fixes; not used")
             continue
         scale.check_direction(alignment, gps, sigma_h0, rig, path)
-        world_from_cam, drift_rad_s = without_heading_drift(alignment, gps, rig, cfg, model.model_id, warnings)
-        window_s = max(cfg.scale_window_s, 3 * gps.period_s)
-        correction = scale.doppler_correction(world_from_cam, model.t_s, gps, window_s, standstill.DRIVING_M_S)
+        world_from_cam, drift_rad_s, course_sigma_rad = without_heading_drift(alignment, gps, rig, cfg, model.model_id, warnings)
+        correction = scale.doppler_correction(world_from_cam, model.t_s, gps, standstill.DRIVING_M_S)
         corrected = scale.rescale(replace(model, world_from_cam=world_from_cam), correction)
         doppler = bool(np.any(correction != 1.0))
         alignment = scale.align_to_gps(
@@ -415,7 +433,7 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
                 "of fixes inliers): a degenerate reconstruction; not used"
             )
             continue
-        out.append(MetricModel(model, local, alignment, drift_rad_s))
+        out.append(MetricModel(model, local, alignment, drift_rad_s, course_sigma_rad))
     return out
 
 
@@ -507,13 +525,14 @@ def fit(prep: Prepared, models: list[MetricModel], cfg: FuseConfig) -> Fit:
     sfm_poses, owner, short = sfm_coverage(nodes, models, inputs.rig)
     init = np.where((owner >= 0)[:, None, None], sfm_poses, gps_initial(nodes, gps, inputs.rig))
     forward_m, forward_sigma_m = forward_prior(nodes, gps, cfg, float(np.median(sigma_h0)))
-    yaw_prior, yaw_sigma = course_headings(nodes, gps_node, gps, init, inputs.rig, np.radians(cfg.course_floor_deg))
-    steps, step_rot_sigma, forward_sigma_m = motion_steps(nodes, init, owner, short, forward_m, forward_sigma_m, models, gps, cfg)
+    yaw_prior, yaw_sigma = course_headings(nodes, gps_node, gps, init, inputs.rig, models, np.radians(cfg.course_floor_deg))
+    steps, step_rot_sigma, step_sigma_m, sfm_translation = motion_steps(nodes, init, owner, short, forward_m, forward_sigma_m, models, gps, cfg)
     prior = graph.MotionPrior(cfg.lateral_m_rt_s, cfg.vertical_m_rt_s, cfg.tilt_rad_rt_s, cfg.yaw_rad_rt_s, cfg.abs_tilt_rad)
     problem = graph.Problem(
-        nodes, init, steps, step_rot_sigma, forward_sigma_m, still_frame[1:] & still_frame[:-1],
+        nodes, init, steps, step_rot_sigma, step_sigma_m, still_frame[1:] & still_frame[:-1],
         yaw_prior, np.full(len(nodes), yaw_sigma), gps_node, gps.enu_m, gps.hdop,
         inputs.rig.antenna_m, prior, sfm_steps(nodes, models, gps, inputs.rig, cfg),
+        np.where(sfm_translation, forward_m, np.nan), forward_sigma_m,
     )  # fmt: skip
     uere0 = (cfg.gps_uere_m, VERTICAL_UERE_RATIO * cfg.gps_uere_m)
     solution = graph.solve(problem, uere0, cfg.huber_k, cfg.outlier_gate_sigma, cfg.max_rounds)
