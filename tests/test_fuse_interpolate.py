@@ -2,7 +2,7 @@
 import numpy as np
 
 from stages import geometry
-from stages.fuse.interpolate import smooth_poses
+from stages.fuse.interpolate import regular_runs, smooth_poses
 
 FRAME_S = 1 / 30
 
@@ -37,3 +37,11 @@ def test_an_impact_splits_the_spline_instead_of_ringing():
     after_impact = t > 1.0 + FRAME_S
     assert np.abs(speed[after_impact] - 2.0).max() < 0.05  # no undershoot, no negative speed
     assert np.abs(speed[t < 1.0 - FRAME_S] - 10.0).max() < 0.05
+
+
+def test_irregular_keyframes_at_a_steady_speed_keep_one_spline():
+    # keyframes 0.07-0.47 s apart (they also start where tracks thin out) at a steady 20 m/s
+    t_key = np.cumsum(np.r_[0.0, np.tile([0.07, 0.47, 0.2], 5)])
+    assert regular_runs(t_key, straight_line(20 * t_key)[:, :3, 3], gap_factor=3.0, max_speed_ratio=2.0) == [
+        (0, len(t_key) - 1)
+    ]

@@ -21,22 +21,26 @@ from stages import geometry
 
 MIN_SPLINE_KEYS = 4
 """A not-a-knot cubic spline needs four keyframes; shorter runs keep the geodesic."""
-MAX_INTERVAL_RATIO = 2.0
-"""Neighbouring keyframe intervals longer / shorter than this split a spline run (see regular_runs)."""
+MAX_SPEED_RATIO = 2.0
+"""Neighbouring keyframe intervals whose mean speeds differ by more than this split a spline run."""
 
 
-def regular_runs(t_key_s: np.ndarray, gap_factor: float, max_ratio: float) -> list[tuple[int, int]]:
+def regular_runs(t_key_s: np.ndarray, centres: np.ndarray, gap_factor: float, max_speed_ratio: float) -> list[tuple[int, int]]:
     """(first, last) keyframe index of each run of intervals no longer than gap_factor x median,
-    split where neighbouring intervals differ by more than ``max_ratio``.
+    split where the mean speeds of neighbouring intervals differ by more than ``max_speed_ratio``.
 
-    Parallax keyframes are spaced by distance, so that ratio is the ratio of the average speeds:
-    a car halving its speed within one keyframe interval has had an impact (or is stopping),
+    A car halving its speed within one keyframe interval has had an impact (or is stopping),
     where a spline through the knot would ring (measured: 2.4 m/s undershoot after rear_end's
     impact with synthetic SfM). Each side gets its own spline, and the velocity may jump there.
+    The speeds are the keyframes' own (any scale); interval lengths alone are no proxy, because
+    keyframes also start where tracks thin out (curvy_road: intervals 0.07-0.47 s at a speed
+    that changes by 5.5% at most between neighbours).
     """
     interval = np.diff(t_key_s)
     regular = interval <= gap_factor * np.median(interval)
-    jump = np.abs(np.diff(np.log(interval))) > np.log(max_ratio)
+    speed = np.linalg.norm(np.diff(centres, axis=0), axis=1) / interval
+    log_speed = np.log(np.maximum(speed, 1e-9 * speed.max()))
+    jump = np.abs(np.diff(log_speed)) > np.log(max_speed_ratio)
     new_run = np.concatenate([[True], jump | ~regular[1:] | ~regular[:-1]])
     run_id = np.cumsum(new_run)
     runs = []
@@ -52,7 +56,7 @@ def smooth_poses(t_key_s: np.ndarray, poses: np.ndarray, t_s: np.ndarray, gap_fa
     geodesic elsewhere; times outside the keyframes are clamped to the first / last pose."""
     t_s = np.clip(np.asarray(t_s, float), t_key_s[0], t_key_s[-1])
     out = geometry.interpolate_poses(t_key_s, poses, t_s)
-    for a, b in regular_runs(t_key_s, gap_factor, MAX_INTERVAL_RATIO):
+    for a, b in regular_runs(t_key_s, poses[:, :3, 3], gap_factor, MAX_SPEED_RATIO):
         inside = (t_s >= t_key_s[a]) & (t_s <= t_key_s[b])
         keys = slice(a, b + 1)
         rotation = RotationSpline(t_key_s[keys], Rotation.from_matrix(poses[keys, :3, :3]))(t_s[inside])
