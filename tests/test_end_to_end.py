@@ -38,8 +38,9 @@ def test_the_fused_trajectory_is_as_good_as_the_gps_bias_allows(pipeline_run):
 
 
 RPE_SHORT = {
-    "curvy_road": "RPE(1 s) 0.16 m > 0.15 m with the real front end: SfM's keyframe positions carry "
-    "0.7% step noise between 1 Hz Doppler fixes at 20-23 m/s (synthetic SfM: 0.07 m)"
+    "curvy_road": "RPE(1 s) 0.16 m > 0.15 m with the real front end, mostly sideways (0.14 m before "
+    "contact, against 0.02 m on the straight clips): the SfM path and heading disagree between keyframes "
+    "by up to 3 deg of apparent slip at 20-23 m/s, with GPS at 1 Hz (synthetic SfM: 0.07 m)"
 }
 """Clips whose RPE bound is known to be missed, with the measured reason; yaw and speed are still held."""
 
