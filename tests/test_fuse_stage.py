@@ -213,3 +213,12 @@ def test_a_slow_sfm_heading_drift_is_measured_and_removed(tmp_path):
     assert result.mode == "fused" and abs(result.sfm_models[0].heading_drift_deg_s - 0.5) < 0.1
     errors = metrics.trajectory_errors(run.read_table("fuse", "trajectory.csv"), truth_of(clip))
     assert errors.ate_m <= gps_floor_m(clip) + 0.3 and errors.rpe_m <= 0.15 and errors.yaw_rms_deg <= 0.5
+
+
+def test_the_reported_scale_drift_is_that_of_the_scale_applied(clip, fused):
+    """SfM is written with a +-8% local-scale wander; the road plane and Doppler undo it, and the
+    stats say by how much the applied scale varied along the model."""
+    _, result = fused
+    model = result.sfm_models[0]
+    assert result.scale_drift == model.scale_drift
+    assert 0.02 < model.scale_drift < 0.4

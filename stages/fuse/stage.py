@@ -108,7 +108,7 @@ class ModelStats:
     metres_per_unit: float
     """Median scale of the model after road-plane and GPS scaling."""
     scale_drift: float
-    """(max - min) / median of the local scale along the model (0 without a road plane)."""
+    """(max - min) / median of the local scale applied along the model (road plane x Doppler)."""
     gps_scale_correction: float
     """Scale the GPS Sim3 applied on top of the road-plane scale (1 = the two agree)."""
     sim3_rms_m: float
@@ -163,6 +163,14 @@ class MetricModel:
     """Heading drift rate removed from the model before the final alignment (0: none significant)."""
     course_sigma_rad: float | None
     """GPS course noise measured against the model's heading (None: too few moving fixes)."""
+    doppler_scale: np.ndarray
+    """Per-keyframe scale correction from GPS Doppler speed applied on top of the road plane's."""
+
+    @property
+    def scale_drift(self) -> float:
+        """(max - min) / median of the local scale applied along the model (road plane x Doppler)."""
+        applied = self.doppler_scale * (self.local.scale if self.local is not None else 1.0)
+        return float(np.ptp(applied) / np.median(applied))
 
     def step_rel_sigma(self, gps: Gps, fallback: float) -> np.ndarray:
         """Relative sigma of each keyframe step's length: the larger of the road-plane scatter and
@@ -433,7 +441,7 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
                 "of fixes inliers): a degenerate reconstruction; not used"
             )
             continue
-        out.append(MetricModel(model, local, alignment, drift_rad_s, course_sigma_rad))
+        out.append(MetricModel(model, local, alignment, drift_rad_s, course_sigma_rad, correction))
     return out
 
 
@@ -449,7 +457,7 @@ def model_stats(m: MetricModel) -> ModelStats:
         t_end_s=float(m.model.t_s[-1]),
         road_plane_keyframes=int(m.local.measured.sum()) if m.local is not None else 0,
         metres_per_unit=float(np.median(metric[moving] / raw[moving])) if moving.any() else float("nan"),
-        scale_drift=m.local.drift if m.local is not None else 0.0,
+        scale_drift=m.scale_drift,
         gps_scale_correction=a.scale,
         sim3_rms_m=float(np.sqrt(np.mean(a.residual_m[a.inlier] ** 2))),
         heading_drift_deg_s=float(np.degrees(m.heading_drift_rad_s)),
