@@ -16,11 +16,12 @@ import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable, Iterator, Literal
+from typing import Iterator, Literal
 
 import cv2
 import numpy as np
 import pycolmap
+from tqdm import tqdm
 
 from stages.artifacts import Run
 from stages.config import stage_config
@@ -220,15 +221,13 @@ def write_sift_matches(db_path: Path, image_dir: Path, camera: pycolmap.Camera, 
     return len(keyframes)
 
 
-def map_database(
-    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, on_image: Callable[[], None] = lambda: None
-) -> dict[int, pycolmap.Reconstruction]:
+def map_database(db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm) -> dict[int, pycolmap.Reconstruction]:
     """Run the chosen mapper; intrinsics stay fixed for a calibrated camera (see notes: forward
     motion with focal refinement switched on fails to register beyond the initial pair)."""
     pycolmap.set_random_seed(cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     if cfg.mapper == "incremental":
-        return map_incremental(db_path, image_dir, out_dir, cfg, on_image)
+        return map_incremental(db_path, image_dir, out_dir, cfg, bar)
     options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads)
     options.mapper.num_threads = cfg.threads
     options.mapper.bundle_adjustment.refine_focal_length = False
@@ -289,7 +288,7 @@ def model_support(models: dict[int, pycolmap.Reconstruction]) -> tuple[int, int]
 
 
 def map_incremental(
-    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, on_image: Callable[[], None]
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm
 ) -> dict[int, pycolmap.Reconstruction]:
     """Incremental mapping from each candidate initial pair; the best-supported result is kept.
 
@@ -298,12 +297,15 @@ def map_incremental(
     only internal evidence chooses, never ground truth or GPS.
     """
     best: dict[int, pycolmap.Reconstruction] = {}
-    for k, init_pair in enumerate([None, *early_init_pairs(db_path, cfg)]):
+    candidates = [None, *early_init_pairs(db_path, cfg)]
+    for k, init_pair in enumerate(candidates):
+        bar.reset()
+        bar.set_description(f"sfm: incremental mapping from initial pair {k + 1}/{len(candidates)}")
         pycolmap.set_random_seed(cfg.seed)
         (out_dir / str(k)).mkdir(parents=True, exist_ok=True)
         found = pycolmap.incremental_mapping(
             str(db_path), str(image_dir), str(out_dir / str(k)), incremental_options(cfg, init_pair),
-            initial_image_pair_callback=lambda: (on_image(), on_image()), next_image_callback=on_image,
+            initial_image_pair_callback=lambda: bar.update(2), next_image_callback=bar.update,
         )  # fmt: skip
         if model_support(found) > model_support(best):
             best = found
@@ -387,7 +389,7 @@ def _run(run: Run, cfg: SfmConfig) -> SfmResult:
     matching_s = time.perf_counter() - start
     start = time.perf_counter()
     with run.progress(None, len(keyframes), f"sfm: {cfg.mapper} mapping") as bar:
-        found = map_database(db_path, image_dir, out / "mapper", cfg, lambda: bar.update())
+        found = map_database(db_path, image_dir, out / "mapper", cfg, bar)
     models = sorted(found.values(), key=lambda r: r.num_reg_images(), reverse=True)
     if not camera_file["calibrated"]:
         for rec in models:
