@@ -5,7 +5,8 @@ Factors (all GTSAM built-ins; a CustomFactor is ~60x slower):
 - SfM: BetweenFactorPose3 between consecutive keyframes, the metric relative vehicle motion.
 - Motion prior between consecutive nodes: BetweenFactorPose3 whose forward step is GPS Doppler
   speed x dt. Where an SfM model covers the step, its rotation and lateral/vertical motion are
-  the SfM motion interpolated on SE(3) between keyframes (so a sliding car may slide); in gaps
+  the SfM motion interpolated between keyframes (interpolate.py; a sliding car may slide), and a
+  forward-only factor from GPS speed sits beside SfM's forward step; in gaps
   they are zero: non-holonomic and planar (the rear-axle reference point moves along its
   heading, no vertical motion, roll/pitch steady), yaw loose. In a standstill span a
   zero-motion factor replaces it.

@@ -42,8 +42,13 @@ class LocalScale:
 
     @property
     def drift(self) -> float:
-        """(max - min) / median of the smoothed scale over the model: how far monocular scale wandered."""
-        return float(np.ptp(self.scale) / np.median(self.scale))
+        """How far the smoothed scale wandered over the model (``relative_spread``)."""
+        return relative_spread(self.scale)
+
+
+def relative_spread(scale: np.ndarray) -> float:
+    """(max - min) / median of a scale along a model: how far monocular scale wandered."""
+    return float(np.ptp(scale) / np.median(scale))
 
 
 def robust_plane(points: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, float, int]:

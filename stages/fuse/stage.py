@@ -168,9 +168,8 @@ class MetricModel:
 
     @property
     def scale_drift(self) -> float:
-        """(max - min) / median of the local scale applied along the model (road plane x Doppler)."""
-        applied = self.doppler_scale * (self.local.scale if self.local is not None else 1.0)
-        return float(np.ptp(applied) / np.median(applied))
+        """Spread of the local scale applied along the model (road plane x Doppler)."""
+        return scale.relative_spread(self.doppler_scale * (self.local.scale if self.local is not None else 1.0))
 
     def step_rel_sigma(self, gps: Gps, fallback: float) -> np.ndarray:
         """Relative sigma of each keyframe step's length: the larger of the road-plane scatter and
