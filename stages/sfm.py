@@ -11,9 +11,12 @@ Writes ``sfm/database.db``, ``sfm/model/<k>/`` (COLMAP binary models, largest fi
 """
 from __future__ import annotations
 
+import multiprocessing
+import os
 import shutil
 import time
-from contextlib import contextmanager
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator, Literal
@@ -67,7 +70,8 @@ class SfmConfig:
     init_pair_candidates: int = 2
     """Initial pairs tried: COLMAP's own choice, then early wide pairs (``early_init_pairs``);
     the model explaining the most observations wins (``model_support``). Each costs a full
-    mapping (sfm wall time 27 -> 47 s on intersection at 2). With 12 px keyframes COLMAP's pick
+    mapping; the extra ones run alongside in worker processes (intersection's sfm stage: 55 s
+    for two one after the other, 28 s side by side on two cores). With 12 px keyframes COLMAP's pick
     broke curvy_road (8.5% of path) and the early pair gave 0.31%; with 10 px the widest early
     pair, (1, 7), broke too (4.2%) and only a third, (2, 8), was sound (0.41%; 86 s at 3)."""
     seed: int = 0
@@ -221,13 +225,15 @@ def write_sift_matches(db_path: Path, image_dir: Path, camera: pycolmap.Camera, 
     return len(keyframes)
 
 
-def map_database(db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm) -> dict[int, pycolmap.Reconstruction]:
+def map_database(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm, log_path: Path
+) -> dict[int, pycolmap.Reconstruction]:
     """Run the chosen mapper; intrinsics stay fixed for a calibrated camera (see notes: forward
     motion with focal refinement switched on fails to register beyond the initial pair)."""
     pycolmap.set_random_seed(cfg.seed)
     out_dir.mkdir(parents=True, exist_ok=True)
     if cfg.mapper == "incremental":
-        return map_incremental(db_path, image_dir, out_dir, cfg, bar)
+        return map_incremental(db_path, image_dir, out_dir, cfg, bar, log_path)
     options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads)
     options.mapper.num_threads = cfg.threads
     options.mapper.bundle_adjustment.refine_focal_length = False
@@ -288,28 +294,46 @@ def model_support(models: dict[int, pycolmap.Reconstruction]) -> tuple[int, int]
 
 
 def map_incremental(
-    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm, log_path: Path
 ) -> dict[int, pycolmap.Reconstruction]:
     """Incremental mapping from each candidate initial pair; the best-supported result is kept.
 
     The model COLMAP grows depends strongly on its initial pair where the geometry is weak
     (curvy_road at 12 px keyframes: 8.5% of path from COLMAP's pick, 0.31% from an early one);
-    only internal evidence chooses, never ground truth or GPS.
+    only internal evidence chooses, never ground truth or GPS. COLMAP's own pair is mapped here
+    (with the progress bar), the others alongside in worker processes, each on ``threads``.
     """
-    best: dict[int, pycolmap.Reconstruction] = {}
     candidates = [None, *early_init_pairs(db_path, cfg)]
-    for k, init_pair in enumerate(candidates):
-        bar.reset()
-        bar.set_description(f"sfm: incremental mapping from initial pair {k + 1}/{len(candidates)}")
-        pycolmap.set_random_seed(cfg.seed)
-        (out_dir / str(k)).mkdir(parents=True, exist_ok=True)
-        found = pycolmap.incremental_mapping(
-            str(db_path), str(image_dir), str(out_dir / str(k)), incremental_options(cfg, init_pair),
-            initial_image_pair_callback=lambda: bar.update(2), next_image_callback=bar.update,
-        )  # fmt: skip
-        if model_support(found) > model_support(best):
-            best = found
-    return best
+    bar.set_description(f"sfm: incremental mapping from {len(candidates)} initial pairs")
+    workers = min(len(candidates) - 1, max(1, (os.cpu_count() or 1) - 1))
+    # spawned, not forked: a fork of a process that has run OpenCV's and COLMAP's threads can hang
+    with ProcessPoolExecutor(max(workers, 1), mp_context=multiprocessing.get_context("spawn")) as pool:
+        alongside = [
+            pool.submit(map_from_pair, db_path, image_dir, out_dir / str(k), cfg, pair, log_path)
+            for k, pair in enumerate(candidates[1:], 1)
+        ]
+        map_from_pair(db_path, image_dir, out_dir / "0", cfg, None, None, bar)
+        for job in alongside:
+            job.result()
+    found = [read_models(out_dir / str(k)) for k in range(len(candidates))]
+    return max(found, key=model_support)  # the first of equals: COLMAP's own pair
+
+
+def map_from_pair(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, init_pair: tuple[int, int] | None,
+    log_path: Path | None, bar: tqdm | None = None,
+) -> None:  # fmt: skip
+    """One incremental mapping, its models written to ``out_dir/<k>`` (a Reconstruction does not
+    pickle back from a worker process); in a worker, COLMAP logs to its own file beside ``log_path``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pycolmap.set_random_seed(cfg.seed)
+    progress = {} if bar is None else {"initial_image_pair_callback": lambda: bar.update(2), "next_image_callback": bar.update}
+    with colmap_log(log_path) if log_path is not None else nullcontext():
+        pycolmap.incremental_mapping(str(db_path), str(image_dir), str(out_dir), incremental_options(cfg, init_pair), **progress)
+
+
+def read_models(out_dir: Path) -> dict[int, pycolmap.Reconstruction]:
+    return {int(d.name): pycolmap.Reconstruction(str(d)) for d in out_dir.iterdir() if d.is_dir() and d.name.isdigit()}
 
 
 def refine_intrinsics(rec: pycolmap.Reconstruction) -> None:
@@ -389,7 +413,7 @@ def _run(run: Run, cfg: SfmConfig) -> SfmResult:
     matching_s = time.perf_counter() - start
     start = time.perf_counter()
     with run.progress(None, len(keyframes), f"sfm: {cfg.mapper} mapping") as bar:
-        found = map_database(db_path, image_dir, out / "mapper", cfg, bar)
+        found = map_database(db_path, image_dir, out / "mapper", cfg, bar, out / "colmap.log")
     models = sorted(found.values(), key=lambda r: r.num_reg_images(), reverse=True)
     if not camera_file["calibrated"]:
         for rec in models:
