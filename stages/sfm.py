@@ -305,9 +305,9 @@ def map_incremental(
     """
     candidates = [None, *early_init_pairs(db_path, cfg)]
     bar.set_description(f"sfm: incremental mapping from {len(candidates)} initial pairs")
-    workers = min(len(candidates) - 1, max(1, (os.cpu_count() or 1) - 1))
+    workers = max(1, min(len(candidates) - 1, (os.cpu_count() or 1) - 1))
     # spawned, not forked: a fork of a process that has run OpenCV's and COLMAP's threads can hang
-    with ProcessPoolExecutor(max(workers, 1), mp_context=multiprocessing.get_context("spawn")) as pool:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
         alongside = [
             pool.submit(map_from_pair, db_path, image_dir, out_dir / str(k), cfg, pair, log_path)
             for k, pair in enumerate(candidates[1:], 1)
