@@ -76,6 +76,19 @@ def se3_log(poses: np.ndarray) -> np.ndarray:
     return np.concatenate([w, np.linalg.solve(V, poses[..., :3, 3][..., None])[..., 0]], axis=-1)
 
 
+def chain(first: np.ndarray, relative: np.ndarray) -> np.ndarray:
+    """Poses T_0 = first, T_k+1 = T_k relative_k: relative motions integrated along a path."""
+    out = [first]
+    for step in relative:
+        out.append(out[-1] @ step)
+    return np.array(out)
+
+
+def relative_steps(poses: np.ndarray) -> np.ndarray:
+    """T_k^-1 T_k+1: each pose's motion to the next, in its own frame (the inverse of :func:`chain`)."""
+    return invert(poses[:-1]) @ poses[1:]
+
+
 def interpolate_poses(t_key_s: np.ndarray, poses: np.ndarray, t_s: np.ndarray) -> np.ndarray:
     """Exact geodesic interpolation on SE(3): T(t) = T_k Exp(u Log(T_k^-1 T_k+1)), u in [0, 1].
 

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from stages import metrics
 from stages.artifacts import read_json
@@ -37,22 +36,12 @@ def test_the_fused_trajectory_is_as_good_as_the_gps_bias_allows(pipeline_run):
     assert errors.ate_m <= gps_floor_m(clip, duration_s) + 0.3
 
 
-RPE_SHORT = {
-    "curvy_road": "RPE(1 s) 0.16 m > 0.15 m with the real front end, mostly sideways (0.14 m before "
-    "contact, against 0.02 m on the straight clips): the SfM path and heading disagree between keyframes "
-    "by up to 3 deg of apparent slip at 20-23 m/s, with GPS at 1 Hz (synthetic SfM: 0.07 m)"
-}
-"""Clips whose RPE bound is known to be missed, with the measured reason; yaw and speed are still held."""
-
-
 def test_the_fused_trajectory_meets_the_relative_yaw_and_speed_bounds(pipeline_run):
     clip, run = pipeline_run
     errors = fused_errors(clip, run)
     assert run.read_json("fuse", "stats.json")["mode"] == "fused"
     assert errors.yaw_rms_deg <= 0.5
     assert errors.speed_rms_m_s <= 0.2
-    if clip.name in RPE_SHORT and errors.rpe_m > 0.15:
-        pytest.xfail(f"{RPE_SHORT[clip.name]} (measured {errors.rpe_m:.3f} m)")
     assert errors.rpe_m <= 0.15
 
 

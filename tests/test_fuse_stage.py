@@ -173,22 +173,29 @@ def test_missing_gps_is_a_clear_input_error(tmp_path):
         fuse(run, FuseConfig())
 
 
-def test_sfm_that_disagrees_with_gps_is_not_fused(tmp_path):
-    """A model whose heading turns away at 1.5 deg/s (as a broken reconstruction does): GPS alone."""
-    clip = build_clip("curvy_road")
+@pytest.mark.parametrize("name, rate_deg_s", [("curvy_road", 1.5), ("intersection", 1.0)])
+def test_sfm_that_disagrees_with_gps_is_not_fused(tmp_path, name, rate_deg_s):
+    """A model bent about its start at rate_deg_s (its path and heading part ways, as a broken
+    reconstruction's do): the result is exactly the GPS-only one."""
+    clip = build_clip(name)
+    alone = Run(tmp_path / "alone")
+    write_ingest(alone, clip)
+    fuse(alone, FuseConfig())
     run = Run(tmp_path / "bent")
     write_ingest(run, clip)
     t = clip.frame_times_s
     poses = clip.world_from_cam(t)
     start = poses[0, :3, 3]
-    bend = geometry.pose(geometry.rotation_z(np.radians(1.5) * t), np.zeros((len(t), 3)))
+    bend = geometry.pose(geometry.rotation_z(np.radians(rate_deg_s) * t), np.zeros((len(t), 3)))
     bent = bend @ geometry.pose(poses[:, :3, :3], poses[:, :3, 3] - start)
     bent[:, :3, 3] += start
     write_synthetic_sfm(run, t, bent, clip.camera_spec().mount.vehicle_from_cam(), SfmFaults(), seed=1)
     result = fuse(run, FuseConfig())
-    assert result.mode == "gps_only" and result.mode_reason == "SfM disagrees with GPS"
-    errors = metrics.trajectory_errors(run.read_table("fuse", "trajectory.csv"), truth_of(clip))
-    assert errors.ate_m <= gps_floor_m(clip) + 0.5
+    assert result.mode == "gps_only" and result.mode_reason in ("SfM disagrees with GPS", "no SfM model agrees with GPS")
+    assert any("not used" in w or "used GPS only" in w for w in result.warnings)
+    fused, gps_only = run.read_table("fuse", "trajectory.csv"), alone.read_table("fuse", "trajectory.csv")
+    for column in ("x", "y", "yaw", "speed"):
+        np.testing.assert_allclose(fused[column], gps_only[column], atol=1e-6)
 
 
 def heading_drifted(poses: np.ndarray, t_s: np.ndarray, vehicle_from_cam: np.ndarray, rate_rad_s: float) -> np.ndarray:
@@ -196,11 +203,7 @@ def heading_drifted(poses: np.ndarray, t_s: np.ndarray, vehicle_from_cam: np.nda
     vehicle's up axis: monocular SfM's rotation drift (the path turns with the heading)."""
     vehicle = poses @ geometry.invert(vehicle_from_cam)
     steps = geometry.pose(geometry.rotation_z(rate_rad_s * np.diff(t_s)), np.zeros((len(t_s) - 1, 3)))
-    steps = steps @ geometry.invert(vehicle[:-1]) @ vehicle[1:]
-    out = [vehicle[0]]
-    for step in steps:
-        out.append(out[-1] @ step)
-    return np.array(out) @ vehicle_from_cam
+    return geometry.chain(vehicle[0], steps @ geometry.relative_steps(vehicle)) @ vehicle_from_cam
 
 
 def test_a_slow_sfm_heading_drift_is_measured_and_removed(tmp_path):

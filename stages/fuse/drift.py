@@ -64,9 +64,6 @@ def heading_drift(t_key_s, world_from_vehicle, gps: Gps, antenna_m: np.ndarray, 
 
 def remove_drift(t_key_s: np.ndarray, world_from_vehicle: np.ndarray, rate_rad_s: float) -> np.ndarray:
     """T'_k = T'_{k-1} Rz(-w dt_k) (T_{k-1}^-1 T_k), from T'_0 = T_0."""
-    rel = geometry.invert(world_from_vehicle[:-1]) @ world_from_vehicle[1:]
+    rel = geometry.relative_steps(world_from_vehicle)
     kick = geometry.pose(geometry.rotation_z(-rate_rad_s * np.diff(t_key_s)), np.zeros((len(rel), 3)))
-    out = [world_from_vehicle[0]]
-    for step in kick @ rel:
-        out.append(out[-1] @ step)
-    return np.array(out)
+    return geometry.chain(world_from_vehicle[0], kick @ rel)

@@ -16,7 +16,7 @@ from stages import geometry
 from stages.artifacts import Run
 from stages.config import stage_config
 from stages.errors import InputError
-from stages.fuse import drift, graph, interpolate, scale, standstill, timesync
+from stages.fuse import drift, graph, interpolate, scale, slip, standstill, timesync
 from stages.fuse.export import write_maps
 from stages.fuse.inputs import FuseInputs, Gps, Rig, SfmModel, read_inputs
 from stages.geodesy import EnuFrame
@@ -91,6 +91,10 @@ class FuseConfig:
     """(max - min) / median of a model's road-plane scale beyond which the plane fits are taken as
     wrong (measured: SfM's own scale drift 8-37% on the sample clips; wrong fits on real SfM points
     of intersection spread 238%)."""
+    max_slip_scatter_deg: float = 2.0
+    """A model whose apparent slip (slip.py) scatters by more than this is not used: the heading of a
+    rolling car leads its path by a steady angle (measured scatter 0.09-0.44 deg with real SfM on
+    five clips, 0.15-0.16 with synthetic), while a model bent at 1-1.5 deg/s scatters by 4.8-7.1 deg."""
     max_uere_ratio: float = 3.0
     """SfM is rejected when it makes the GPS look this many times noisier than GPS alone does
     (measured: 0.9-1.5x with sound synthetic SfM on the three sample clips; 4.7x with curvy_road's
@@ -115,6 +119,10 @@ class ModelStats:
     """Horizontal RMS GPS residual of the Sim3-only alignment (inliers)."""
     heading_drift_deg_s: float
     """Heading drift against the GPS course removed from the model (0: none significant)."""
+    slip_sigma_deg: float | None
+    """Scatter of the model's apparent slip (its sideways noise); steps within 5 sigma were put on their heading."""
+    slide_steps: int
+    """Keyframe steps whose slip is a slide (kept as SfM measured it): a car pushed sideways."""
 
 
 @dataclass
@@ -165,6 +173,8 @@ class MetricModel:
     """GPS course noise measured against the model's heading (None: too few moving fixes)."""
     doppler_scale: np.ndarray
     """Per-keyframe scale correction from GPS Doppler speed applied on top of the road plane's."""
+    slip: slip.Slip | None
+    """Apparent slip of the keyframe steps before its noise was removed (None: too few moving steps)."""
 
     @property
     def scale_drift(self) -> float:
@@ -297,7 +307,7 @@ def sfm_steps(node_t_s: np.ndarray, models: list[MetricModel], gps: Gps, rig: Ri
     for m in models:
         node = nearest(node_t_s, m.model.t_s)
         world_from_vehicle = m.alignment.world_from_cam @ cam_from_vehicle
-        rel = geometry.invert(world_from_vehicle[:-1]) @ world_from_vehicle[1:]
+        rel = geometry.relative_steps(world_from_vehicle)
         length = np.linalg.norm(rel[:, :3, 3], axis=1)
         per_window = max(1.0, cfg.scale_window_s / float(np.median(np.diff(m.model.t_s))))
         rel_sigma = m.step_rel_sigma(gps, cfg.sfm_scale_sigma) * np.sqrt(per_window)
@@ -340,7 +350,7 @@ def motion_steps(node_t_s, init, owner, short, forward_m, forward_sigma_m, model
     identity rotation, and no sideways or vertical motion with the forward step from GPS speed.
     Also returns where the step's translation is SfM's (there the GPS speed gets its own factor)."""
     dt = np.diff(node_t_s)
-    sfm_rel = geometry.invert(init[:-1]) @ init[1:]
+    sfm_rel = geometry.relative_steps(init)
     rotating = (owner[:-1] >= 0) & (owner[:-1] == owner[1:])
     moving = rotating & short[:-1] & short[1:]
     steps = geometry.pose(np.where(rotating[:, None, None], sfm_rel[:, :3, :3], np.eye(3)), np.zeros((len(dt), 3)))
@@ -415,6 +425,15 @@ def without_heading_drift(alignment: scale.Alignment, gps: Gps, rig: Rig, cfg: F
     return removed, found.rate_rad_s, found.course_sigma_rad
 
 
+def without_slip_noise(t_key_s: np.ndarray, world_from_cam: np.ndarray, rig: Rig) -> tuple[np.ndarray, slip.Slip | None]:
+    """Metric keyframe poses with the noise of their apparent slip removed (slip.py), and the slip."""
+    cam_from_vehicle = geometry.invert(rig.vehicle_from_cam)
+    found = slip.apparent_slip(t_key_s, world_from_cam @ cam_from_vehicle, standstill.DRIVING_M_S)
+    if found is None:
+        return world_from_cam, None
+    return slip.without_slip_noise(world_from_cam @ cam_from_vehicle, found) @ rig.vehicle_from_cam, found
+
+
 def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarray, path, warnings) -> list[MetricModel]:
     """Per model: Sim3 to GPS, Doppler local-scale correction, Sim3 again; direction checked."""
     out = []
@@ -426,6 +445,13 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
             continue
         scale.check_direction(alignment, gps, sigma_h0, rig, path)
         world_from_cam, drift_rad_s, course_sigma_rad = without_heading_drift(alignment, gps, rig, cfg, model.model_id, warnings)
+        world_from_cam, found_slip = without_slip_noise(model.t_s, world_from_cam, rig)
+        if found_slip is not None and found_slip.sigma_rad > np.radians(cfg.max_slip_scatter_deg):
+            warnings.append(
+                f"SfM model {model.model_id}: its path and heading disagree by a varying "
+                f"{np.degrees(found_slip.sigma_rad):.1f} deg (> {cfg.max_slip_scatter_deg} deg): not a rolling car; not used"
+            )
+            continue
         correction = scale.doppler_correction(world_from_cam, model.t_s, gps, standstill.DRIVING_M_S)
         corrected = scale.rescale(replace(model, world_from_cam=world_from_cam), correction)
         doppler = bool(np.any(correction != 1.0))
@@ -440,7 +466,7 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
                 "of fixes inliers): a degenerate reconstruction; not used"
             )
             continue
-        out.append(MetricModel(model, local, alignment, drift_rad_s, course_sigma_rad, correction))
+        out.append(MetricModel(model, local, alignment, drift_rad_s, course_sigma_rad, correction, found_slip))
     return out
 
 
@@ -460,6 +486,8 @@ def model_stats(m: MetricModel) -> ModelStats:
         gps_scale_correction=a.scale,
         sim3_rms_m=float(np.sqrt(np.mean(a.residual_m[a.inlier] ** 2))),
         heading_drift_deg_s=float(np.degrees(m.heading_drift_rad_s)),
+        slip_sigma_deg=float(np.degrees(m.slip.sigma_rad)) if m.slip is not None else None,
+        slide_steps=int(m.slip.slide.sum()) if m.slip is not None else 0,
     )
 
 
