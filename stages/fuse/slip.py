@@ -8,19 +8,20 @@ chord leaves at half the step's yaw change, so the apparent slip of step k is
     slip_k = atan2(t_y, t_x) - dyaw_k / 2,   (t, dyaw) of the relative motion T_k^-1 T_k+1.
 
 Real monocular SfM measures rotation far better than the direction of a short forward step:
-curvy_road's steps scatter by 0.44 deg of apparent slip (rear_end 0.10, intersection 0.15), with
-runs of four steps at 1.1-1.8 deg where keyframes thin out, against a true slip of zero; those
-alone put 0.5 m of sideways error into one second of the fused path (70% of its RPE). A slide is
-different: after an impact the car moves tens of degrees off its heading (intersection: 53 deg)
-or a few (curvy_road after contact: 2.7 deg, six to nine sigma of its SfM noise), and that motion
-must survive. So the noise is measured per model (a robust scatter of its own slip about the
-median) and a step whose slip lies within ``SLIDE_SIGMA`` of it is put back on its heading; a
-step beyond is a slide and keeps SfM's motion. The median stays: a constant offset is a camera
-yaw that the mount calibration missed, and it turns heading and path together.
+the steps' apparent slip scatters by 0.09-0.33 deg about its median (robust sigma, five clips),
+with runs of three or four steps at 1.1-1.9 deg where keyframes thin out on curvy_road, against
+a true slip of zero; those alone put 0.5 m of sideways error into one second of the fused path
+(70% of its RPE). A slide is different: after an impact the car moves tens of degrees off its
+heading (intersection: 53 deg, 385 sigma) or a few (curvy_road after contact: 2.7 deg, 6-12
+sigma), and that motion must survive. So the noise is measured per model and a step whose slip
+lies within ``SLIDE_SIGMA`` of its median is put back on its heading; a step beyond is a slide
+and keeps SfM's motion. The median stays: a constant offset is a camera yaw that the mount
+calibration missed, and it turns heading and path together.
 
 Not done in the factor graph: a robust non-holonomic factor there (Huber) let the sideways
 motion of a model bent at 1.5 deg/s be absorbed, so the disagreement gate no longer saw it.
-Here, a bent model's slip grows along the clip, its scatter with it, and nothing is changed.
+Here a bent model's slip grows along the clip and its scatter with it (4.8-7.1 deg against
+0.09-0.33), and fuse does not use such a model at all (FuseConfig.max_slip_scatter_deg).
 """
 from __future__ import annotations
 
@@ -33,8 +34,10 @@ from stages.fuse.scale import MAD_TO_SIGMA
 from stages.metrics import wrap_angle
 
 SLIDE_SIGMA = 6.0
-"""A step's apparent slip beyond this many robust sigmas from the model's median is a slide
-(measured: SfM noise episodes reach 4.6 sigma on curvy_road; its post-contact slide is 6-9 sigma)."""
+"""A step's apparent slip beyond this many robust sigmas from the model's median is a slide.
+Measured on curvy_road with seeds 33, 11 and 23: the noise runs peak at 5.0, 3.4 and 6.6 sigma,
+the post-contact slides lie at 7.5-9.3, 6.1-8.9 and 7.5-12.5 sigma. Fused RPE (m) by threshold:
+4: 0.108/0.087/0.172, 6: 0.095/0.087/0.121, 8: 0.104/0.106/0.100; 6 keeps every slide step."""
 MIN_STEPS = 10
 """Fewest moving steps to measure a model's slip noise; shorter models are left as they are."""
 

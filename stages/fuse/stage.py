@@ -93,8 +93,8 @@ class FuseConfig:
     of intersection spread 238%)."""
     max_slip_scatter_deg: float = 2.0
     """A model whose apparent slip (slip.py) scatters by more than this is not used: the heading of a
-    rolling car leads its path by a steady angle (measured scatter 0.09-0.44 deg with real SfM on
-    five clips, 0.15-0.16 with synthetic), while a model bent at 1-1.5 deg/s scatters by 4.8-7.1 deg."""
+    rolling car leads its path by a steady angle (measured scatter 0.09-0.33 deg with real SfM on
+    five clips, 0.11-0.16 with synthetic), while a model bent at 1-1.5 deg/s scatters by 4.8-7.1 deg."""
     max_uere_ratio: float = 3.0
     """SfM is rejected when it makes the GPS look this many times noisier than GPS alone does
     (measured: 0.9-1.5x with sound synthetic SfM on the three sample clips; 4.7x with curvy_road's
