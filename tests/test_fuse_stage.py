@@ -218,6 +218,41 @@ def test_a_slow_sfm_heading_drift_is_measured_and_removed(tmp_path):
     assert errors.ate_m <= gps_floor_m(clip) + 0.3 and errors.rpe_m <= 0.15 and errors.yaw_rms_deg <= 0.5
 
 
+def sideways_turned(poses: np.ndarray, t_s: np.ndarray, vehicle_from_cam: np.ndarray, span_s, angle_rad: float) -> np.ndarray:
+    """Camera poses whose steps within ``span_s`` leave ``angle_rad`` off their true direction with
+    the heading unchanged: a run of SfM's sideways noise, as where keyframes thin out."""
+    vehicle = poses @ geometry.invert(vehicle_from_cam)
+    rel = geometry.relative_steps(vehicle)
+    turn = geometry.rotation_z(np.where((t_s[:-1] >= span_s[0]) & (t_s[:-1] < span_s[1]), angle_rad, 0.0))
+    rel[:, :3, 3] = np.einsum("kij,kj->ki", turn, rel[:, :3, 3])
+    return geometry.chain(vehicle[0], rel) @ vehicle_from_cam
+
+
+def path_slip_deg(table: dict) -> np.ndarray:
+    """Direction of travel minus heading of a trajectory table, per sample."""
+    t = np.asarray(table["t_s"])
+    course = np.arctan2(np.gradient(table["y"], t), np.gradient(table["x"], t))
+    return np.degrees(metrics.wrap_angle(course - np.asarray(table["yaw"])))
+
+
+def test_sideways_sfm_noise_is_put_back_on_the_heading_and_a_slide_kept(tmp_path):
+    """SfM with real SfM's sideways noise (0.3 deg per step) and a run of steps 1.5 deg off for a
+    second: the run is noise, not a slide (RPE 0.146 m if kept); after contact curvy_road's car
+    really slides 2.7 deg, and the fused path keeps that."""
+    clip = build_clip("curvy_road")
+    run = Run(tmp_path / "sideways")
+    write_ingest(run, clip)
+    t, mount = clip.frame_times_s, np.asarray(clip.camera_spec().mount.vehicle_from_cam())
+    noisy = sideways_turned(clip.world_from_cam(t), t, mount, (10.5, 11.5), np.radians(1.5))
+    write_synthetic_sfm(run, t, noisy, mount, SfmFaults(direction_noise_rad=np.radians(0.3)), seed=1)
+    result = fuse(run, FuseConfig())
+    fused, truth = run.read_table("fuse", "trajectory.csv"), truth_of(clip)
+    assert result.mode == "fused" and result.sfm_models[0].slide_steps > 0
+    assert metrics.trajectory_errors(fused, truth).rpe_m <= 0.1
+    after = t > clip.crash.first_contact_t_s + 0.2
+    assert abs(path_slip_deg(fused)[after].mean() - path_slip_deg(truth)[after].mean()) < 0.5
+
+
 def test_the_reported_scale_drift_is_that_of_the_scale_applied(clip, fused):
     """SfM is written with a +-8% local-scale wander; the road plane and Doppler undo it, and the
     stats say by how much the applied scale varied along the model."""

@@ -2,7 +2,8 @@
 "least-squares fitting" of the input trajectory), or a GPS-only smoother when SfM is missing.
 
 Order of work: SfM local scale from the road plane -> time sync (if the clock is unknown) ->
-robust 4-DoF Sim3 per model -> standstill detection -> factor graph (graph.py) -> LM with GPS
+robust 4-DoF Sim3 per model, its heading drift (drift.py) and apparent-slip noise (slip.py)
+removed -> standstill detection -> factor graph (graph.py) -> LM with GPS
 outlier rejection -> marginals -> fuse/trajectory.csv, .geojson, .gpx.
 """
 from __future__ import annotations
@@ -120,7 +121,8 @@ class ModelStats:
     heading_drift_deg_s: float
     """Heading drift against the GPS course removed from the model (0: none significant)."""
     slip_sigma_deg: float | None
-    """Scatter of the model's apparent slip (its sideways noise); steps within 5 sigma were put on their heading."""
+    """Scatter of the model's apparent slip (its sideways noise); steps within slip.SLIDE_SIGMA of it
+    were put on their heading."""
     slide_steps: int
     """Keyframe steps whose slip is a slide (kept as SfM measured it): a car pushed sideways."""
 
@@ -173,7 +175,7 @@ class MetricModel:
     """GPS course noise measured against the model's heading (None: too few moving fixes)."""
     doppler_scale: np.ndarray
     """Per-keyframe scale correction from GPS Doppler speed applied on top of the road plane's."""
-    slip: slip.Slip | None
+    apparent_slip: slip.Slip | None
     """Apparent slip of the keyframe steps before its noise was removed (None: too few moving steps)."""
 
     @property
@@ -435,7 +437,8 @@ def without_slip_noise(t_key_s: np.ndarray, world_from_cam: np.ndarray, rig: Rig
 
 
 def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarray, path, warnings) -> list[MetricModel]:
-    """Per model: Sim3 to GPS, Doppler local-scale correction, Sim3 again; direction checked."""
+    """Per model: Sim3 to GPS, direction checked, heading drift and slip noise removed, Doppler
+    local-scale correction, Sim3 again; models that disagree with GPS or with a rolling car dropped."""
     out = []
     for model, poses, local in metric:
         try:
@@ -486,8 +489,8 @@ def model_stats(m: MetricModel) -> ModelStats:
         gps_scale_correction=a.scale,
         sim3_rms_m=float(np.sqrt(np.mean(a.residual_m[a.inlier] ** 2))),
         heading_drift_deg_s=float(np.degrees(m.heading_drift_rad_s)),
-        slip_sigma_deg=float(np.degrees(m.slip.sigma_rad)) if m.slip is not None else None,
-        slide_steps=int(m.slip.slide.sum()) if m.slip is not None else 0,
+        slip_sigma_deg=float(np.degrees(m.apparent_slip.sigma_rad)) if m.apparent_slip is not None else None,
+        slide_steps=int(m.apparent_slip.slide.sum()) if m.apparent_slip is not None else 0,
     )
 
 

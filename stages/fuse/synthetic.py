@@ -24,6 +24,9 @@ class SfmFaults:
     rotation_noise_rad: float = 0.001
     step_noise: float = 0.003
     """Relative noise on each keyframe step."""
+    direction_noise_rad: float = 0.0
+    """Noise of each keyframe step's direction about the vertical: the sideways noise of real SfM
+    (0.09-0.33 deg of apparent slip measured on the sample clips), which its rotation does not share."""
     dropped: tuple[tuple[float, float], ...] = ()
     """Video-time spans SfM fails to register; each splits the track into another model."""
     road_points_per_keyframe: int = 40
@@ -51,6 +54,9 @@ def drifting(t_s: np.ndarray, world_from_cam: np.ndarray, faults: SfmFaults, rng
     centres = world_from_cam[:, :3, 3]
     steps = np.diff(centres, axis=0) * (0.5 * (lam[1:] + lam[:-1]))[:, None]
     steps *= 1 + faults.step_noise * rng.standard_normal((len(steps), 1))
+    if faults.direction_noise_rad:  # drawn only when asked for, so other fakes stay as they were
+        turn = geometry.rotation_z(faults.direction_noise_rad * rng.standard_normal(len(steps)))
+        steps = np.einsum("kij,kj->ki", turn, steps)
     out = world_from_cam.copy()
     out[:, :3, 3] = centres[0] + np.concatenate([np.zeros((1, 3)), np.cumsum(steps, axis=0)])
     noise = Rotation.from_rotvec(faults.rotation_noise_rad * rng.standard_normal((len(t_s), 3))).as_matrix()
