@@ -5,6 +5,8 @@ import numpy as np
 
 from stages import metrics
 from stages.artifacts import read_json
+from stages.fuse import FuseConfig
+from stages.fuse.bench import time_sync_error
 from stages.ground_truth import crash_facts, gps_truth, vehicle_truth
 
 
@@ -43,6 +45,14 @@ def test_the_fused_trajectory_meets_the_relative_yaw_and_speed_bounds(pipeline_r
     assert errors.yaw_rms_deg <= 0.5
     assert errors.speed_rms_m_s <= 0.2
     assert errors.rpe_m <= 0.15
+
+
+def test_a_known_gps_clock_shift_is_recovered_from_the_real_front_end(pipeline_run, tmp_path):
+    """The clip's GPS 1.5 s late and no clock given: the speed and course profiles of the real
+    SfM model find the offset within 0.1 s."""
+    _, run = pipeline_run
+    error_s, sigma_s = time_sync_error(run, tmp_path / "shifted", FuseConfig())
+    assert abs(error_s) <= 0.1 and sigma_s < 0.1
 
 
 def test_every_injected_gps_outlier_in_the_clip_is_rejected(pipeline_run):

@@ -116,7 +116,7 @@ def test_outputs_are_complete_and_open_formats(clip, fused):
 
 def test_time_offset_is_estimated_within_a_tenth_of_a_second(clip, tmp_path):
     _, result = fused_run(tmp_path, clip, time_sync="assumed", shift_s=1.5)
-    assert result.time_sync == "speed_profile"
+    assert result.time_sync == "profile_match"
     assert abs(result.time_offset_s - -1.5) <= 0.1
     assert 0 < result.time_offset_sigma_s < 0.1
 

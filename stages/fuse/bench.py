@@ -1,5 +1,6 @@
 """Fuse benchmark section: per clip, trajectory errors against ground truth for GPS only,
-SfM + Sim3 only and fused, plus fusion wall time (``reenact bench`` adds it as a section).
+SfM + Sim3 only and fused, fusion wall time, and the time-sync error with the GPS clock shifted
+by a known 1.5 s (``reenact bench`` adds it as a section).
 
 Uses the run's real ``sfm/`` when the sfm stage wrote it, else synthetic SfM made from the
 clip's camera ground truth (labelled ``sfm_source``); both variants run in sub-folders of the
@@ -16,9 +17,13 @@ import numpy as np
 
 from stages import metrics
 from stages.artifacts import Run
-from stages.fuse.stage import FuseConfig, run as fuse, sim3_trajectory
+from stages.fuse.stage import FuseConfig, prepare, run as fuse, sim3_trajectory
 from stages.fuse.synthetic import SfmFaults, write_synthetic_sfm
 from stages.ground_truth import camera_truth, vehicle_truth
+
+
+KNOWN_SHIFT_S = 1.5
+"""The issue's time-sync check: the clip's GPS shifted by this, and no clock given."""
 
 
 def _copy_stages(run: Run, root: Path, stages: tuple[str, ...]) -> Run:
@@ -35,6 +40,17 @@ def _errors(table: dict, truth: dict) -> dict:
         return {}
     errors = metrics.trajectory_errors({k: np.asarray(v)[finite] for k, v in table.items()}, truth)
     return {k: v for k, v in asdict(errors).items() if k != "rpe_step_s"}
+
+
+def time_sync_error(run: Run, root: Path, cfg: FuseConfig) -> tuple[float, float | None]:
+    """Estimated minus true GPS clock offset (s) and the estimate's sigma, with the GPS of ``run``
+    shifted by KNOWN_SHIFT_S and the clock declared unknown."""
+    shifted = _copy_stages(run, root, ("ingest", "track", "sfm"))
+    gps = shifted.read_table("ingest", "gps.csv")
+    shifted.write_table("ingest", "gps.csv", {**gps, "t_s": gps["t_s"] + KNOWN_SHIFT_S})
+    shifted.write_json("ingest", "stats.json", {**shifted.read_json("ingest", "stats.json"), "time_sync": "assumed"})
+    sync = prepare(shifted, cfg).sync
+    return sync.offset_s + KNOWN_SHIFT_S, sync.sigma_s
 
 
 def bench(clip_dir: Path, run: Run) -> dict:
@@ -54,8 +70,10 @@ def bench(clip_dir: Path, run: Run) -> dict:
     started = time.perf_counter()
     result = fuse(sfm_run, cfg)
     wall_s = time.perf_counter() - started
+    sync_error_s, sync_sigma_s = time_sync_error(sfm_run, work / "shifted", cfg)
     out = {"sfm_source": source, "mode": result.mode, "fuse_wall_s": wall_s, "gps_outliers": result.gps_outliers,
-           "time_offset_s": result.time_offset_s, "scale_drift": result.scale_drift}  # fmt: skip
+           "time_offset_s": result.time_offset_s, "time_sync_error_s": sync_error_s, "time_sync_sigma_s": sync_sigma_s,
+           "scale_drift": result.scale_drift}  # fmt: skip
     methods = {
         "gps": gps_run.read_table("fuse", "trajectory.csv"),
         "sim3": sim3_trajectory(sfm_run, cfg),

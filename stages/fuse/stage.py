@@ -218,7 +218,11 @@ def sync_clock(inputs: FuseInputs, metric: list[tuple[SfmModel, np.ndarray]], cf
     if not metric:
         return timesync.TimeSync(0.0, None, "not_estimable")
     model, poses = metric[0]
-    return timesync.estimate_offset(inputs.gps, model.t_s, poses[:, :3, 3], cfg.max_time_offset_s, cfg.time_step_s)
+    world_from_vehicle = poses @ geometry.invert(inputs.rig.vehicle_from_cam)
+    return timesync.estimate_offset(
+        inputs.gps, model.t_s, world_from_vehicle, inputs.rig.antenna_m, cfg.max_time_offset_s, cfg.time_step_s,
+        standstill.DRIVING_M_S,
+    )
 
 
 def gps_gaps(gps: Gps) -> list[tuple[float, float]]:
