@@ -1,23 +1,23 @@
 """Time sync: the offset between the GPS and video clocks from the speed and course profiles.
 
 When the scene gives neither ``video_start_utc`` nor ``time_offset_s``, ingest put the first fix
-at video time 0. The true offset d (video time of a fix = its logged time + d) is found by
-least squares on a grid, matching two profiles of the metric SfM model against the fixes:
+at video time 0. The true offset d (video time of a fix = its logged time + d) is found on a
+grid, matching two profiles of the metric SfM model against the fixes:
 
-- speed: GPS Doppler speed v_g(t_i) against the SfM speed v_s(t_i + d), with a free gain k
-  absorbing the remaining scale error: J_v(d) = min_k sum_i (v_g,i - k v_s(t_i + d))^2;
-- course: the GPS course c_i against SfM's direction of travel psi(t_i + d) (its heading
-  integrated from the relative rotations plus each step's direction off it, so a slide counts
-  as what the course sees), with a free heading offset: J_c(d) = min_a sum_i (c_i - psi - a)^2.
+- speed: GPS Doppler speed v_g(t_i) against the SfM speed v_s(t_i + d), residual
+  v_g,i - k v_s(t_i + d) with a free gain k (the median ratio) for the remaining scale error;
+- course: the GPS course c_i against the direction of travel psi(t_i + d) of the antenna on the
+  SfM path (the heading integrated from the relative rotations plus each step's direction off
+  it, so a slide counts as what the course sees), residual c_i - psi - a with a free heading
+  offset a (the median).
 
 Speed changes and turns make the offset observable. Speed alone was not enough with real SfM on
 curvy_road, whose scale drifts by +-5% while the car holds 20-23 m/s: a 1.5 s shift came back
 1.38 s on one scenery seed and at the +5 s search bound on another. Its bends carry the timing
-instead. Each cost is normalised by its own best mean residual (so each counts as a chi-square
-with its own noise, SfM's scale drift in the speed's, course noise and slip in the course's),
-and the sum per fix is minimised, then refined by a parabola. The standard error follows from
-the curvature of the summed chi-square, sigma_d^2 = 2 / chi2''. At constant speed on a straight
-road sigma_d is large, and says so.
+instead. Each profile is scored per fix by a Tukey biweight of its residuals in units of their
+robust sigma (robust_chi2), the two scores are summed, the minimum is refined by a parabola,
+and the standard error follows from the curvature of the summed chi-square, sigma_d^2 =
+2 / chi2''. At constant speed on a straight road sigma_d is large, and says so.
 """
 from __future__ import annotations
 
