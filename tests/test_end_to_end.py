@@ -47,6 +47,16 @@ def test_the_fused_trajectory_meets_the_relative_yaw_and_speed_bounds(pipeline_r
     assert errors.rpe_m <= 0.15
 
 
+def test_zero_motion_factors_only_in_a_true_standstill(pipeline_run):
+    """Standstill is found from the real KLT flow and the GPS speed; the truth must stand still there."""
+    clip, run = pipeline_run
+    stats, truth = run.read_json("fuse", "stats.json"), vehicle_truth(clip)
+    for a, b in stats["standstill_spans"]:
+        assert truth.speed[(truth.t_s >= a) & (truth.t_s <= b)].max() < 0.05
+    still_s = np.sum(truth.speed < 0.05) * np.median(np.diff(truth.t_s))
+    assert (stats["zero_motion_steps"] > 0) == (still_s >= 1.0)  # a clip whose car stops has it found
+
+
 def test_a_known_gps_clock_shift_is_recovered_from_the_real_front_end(pipeline_run, tmp_path):
     """The clip's GPS 1.5 s late and no clock given: the speed and course profiles of the real
     SfM model find the offset within 0.1 s."""
