@@ -233,7 +233,41 @@ def along_track_m(world_from_cam: np.ndarray) -> np.ndarray:
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(world_from_cam[:, :3, 3], axis=0), axis=1))])
 
 
-def doppler_correction(world_from_cam, t_key_s, gps: Gps, driving_m_s: float) -> np.ndarray:
+KINK_NOISE_RATIO = 2.0
+"""A kink of the speed profile at a fix matters when the chord error it makes, d2 T / 8 for a
+second difference d2 over the window T, exceeds this many times the fix's speed noise x T."""
+
+
+def steady_speed(gps: Gps, half_window_s: float, speed_noise_m_s: float) -> np.ndarray:
+    """Fixes whose window t +- half_window_s holds no kink of the Doppler speed profile.
+
+    A kink (an impact, a stop) shows as a second difference d2 of speed at the fixes around
+    it; with the speed piecewise linear, the SfM chord over the window then differs from speed x
+    T by d2 T / 8, so a fix is flagged where |d2| / 8 exceeds KINK_NOISE_RATIO x its speed
+    noise (at 2, also 6.5 sigma of d2's own noise). A lone flagged fix, or a run of three or
+    more, is dropped. Two flagged fixes in a row bracket one kink, placed where the speed lines
+    through the fixes on either side meet (curvy_road: 14.38 s, the contact at 14.385 s); only a
+    fix whose window holds it is dropped (intersection's fix 16 ms before its impact had raised
+    the speed before it by 3%: fused RPE 0.137 -> 0.081 m, speed RMS 0.163 -> 0.123 m/s)."""
+    v, t = np.nan_to_num(gps.speed_m_s), gps.t_s
+    flagged = np.zeros(len(gps), bool)  # the first and last fix cannot be tested; kept
+    flagged[1:-1] = np.abs(v[2:] - 2 * v[1:-1] + v[:-2]) / 8 > KINK_NOISE_RATIO * max(speed_noise_m_s, 0.02)
+    steady = ~flagged
+    padded = np.concatenate([[True], flagged, [True]])
+    pair = np.flatnonzero(padded[1:-2] & padded[2:-1] & ~padded[:-3] & ~padded[3:])  # j, j+1 flagged alone
+    pair = pair[(pair >= 1) & (pair + 2 < len(gps))]
+    j = pair
+    before = (v[j] - v[j - 1]) / (t[j] - t[j - 1])
+    after = (v[j + 2] - v[j + 1]) / (t[j + 2] - t[j + 1])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        kink = (v[j + 1] - v[j] + before * t[j] - after * t[j + 1]) / (before - after)
+    placed = (kink > t[j]) & (kink < t[j + 1])
+    for offset in (0, 1):
+        steady[j[placed] + offset] = np.abs(kink[placed] - t[j[placed] + offset]) > half_window_s
+    return steady
+
+
+def doppler_correction(world_from_cam, t_key_s, gps: Gps, driving_m_s: float, speed_noise_m_s: float) -> np.ndarray:
     """Per-keyframe scale correction from GPS Doppler speed, log-linear between fixes.
 
     At each fix j where the car drives, r_j = v_j T / (SfM distance over t_j +- T/2), T the GPS
@@ -247,7 +281,7 @@ def doppler_correction(world_from_cam, t_key_s, gps: Gps, driving_m_s: float) ->
     instantaneous Doppler speed). Ones where fewer than three fixes qualify."""
     half_s = gps.period_s / 2
     driving = np.nan_to_num(gps.speed_m_s) > driving_m_s
-    use = (gps.t_s - half_s >= t_key_s[0]) & (gps.t_s + half_s <= t_key_s[-1]) & driving
+    use = (gps.t_s - half_s >= t_key_s[0]) & (gps.t_s + half_s <= t_key_s[-1]) & driving & steady_speed(gps, half_s, speed_noise_m_s)
     if use.sum() < 3:
         return np.ones(len(t_key_s))
     t_fix, distance = gps.t_s[use], along_track_m(world_from_cam)

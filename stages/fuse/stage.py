@@ -459,7 +459,9 @@ def align_models(metric, gps: Gps, rig: Rig, cfg: FuseConfig, sigma_h0: np.ndarr
                 f"{np.degrees(found_slip.sigma_rad):.1f} deg (> {cfg.max_slip_scatter_deg} deg): not a rolling car; not used"
             )
             continue
-        correction = scale.doppler_correction(world_from_cam, model.t_s, gps, standstill.DRIVING_M_S)
+        correction = scale.doppler_correction(
+            world_from_cam, model.t_s, gps, standstill.DRIVING_M_S, standstill.speed_noise_m_s(gps.speed_m_s)
+        )
         corrected = scale.rescale(replace(model, world_from_cam=world_from_cam), correction)
         doppler = bool(np.any(correction != 1.0))
         alignment = scale.align_to_gps(

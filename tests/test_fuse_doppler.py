@@ -1,0 +1,33 @@
+"""Which GPS fixes may scale SfM by their Doppler speed (stages/fuse/scale.steady_speed)."""
+import numpy as np
+
+from stages.fuse.inputs import Gps
+from stages.fuse.scale import steady_speed
+
+NOISE_M_S = 0.1
+
+
+def gps_with_speed(t_s: np.ndarray, speed_m_s: np.ndarray) -> Gps:
+    n = len(t_s)
+    return Gps(t_s, np.zeros((n, 3)), np.ones(n), speed_m_s, np.zeros(n))
+
+
+def steady(speed_of_t, t_s=np.arange(0.0, 16.0, 1.0)):
+    return steady_speed(gps_with_speed(t_s, speed_of_t(t_s)), half_window_s=0.5, speed_noise_m_s=NOISE_M_S)
+
+
+def test_constant_acceleration_and_a_gentle_end_of_it_are_steady():
+    assert steady(lambda t: 20 + 0.8 * np.clip(t - 4, 0, 4)).all()
+
+
+def test_only_the_fix_whose_window_holds_an_impact_is_dropped():
+    """23 m/s, then from 14.385 s a 6 m/s^2 deceleration: both fixes around the kink see it, but
+    only the window of the 14 s fix (13.5-14.5 s) holds it; the 15 s fix still scales SfM."""
+    ok = steady(lambda t: np.where(t < 14.385, 23.0, 23.0 - 6.0 * (t - 14.385)), t_s=np.arange(0.0, 18.0, 1.0))
+    assert not ok[14] and ok[15] and ok[:14].all() and ok[16:].all()
+
+
+def test_a_lone_kink_drops_its_fix():
+    """A sideways push that changes the speed's slope right at a fix: only that fix is dropped."""
+    ok = steady(lambda t: np.where(t < 8.0, 9.5, 9.5 - 4.0 * (t - 8.0)))
+    assert not ok[8] and ok[:8].all() and ok[9:].all()
