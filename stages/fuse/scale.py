@@ -238,8 +238,8 @@ KINK_NOISE_RATIO = 2.0
 second difference d2 over the window T, exceeds this many times the fix's speed noise x T."""
 
 
-def steady_speed(gps: Gps, half_window_s: float, speed_noise_m_s: float) -> np.ndarray:
-    """Fixes whose window t +- half_window_s holds no kink of the Doppler speed profile.
+def steady_speed(gps: Gps, window_s: tuple[np.ndarray, np.ndarray], speed_noise_m_s: float) -> np.ndarray:
+    """Fixes whose window (start, end per fix) holds no kink of the Doppler speed profile.
 
     A kink (an impact, a stop) shows as a second difference d2 of speed at the fixes around
     it; with the speed piecewise linear, the SfM chord over the window then differs from speed x
@@ -262,31 +262,63 @@ def steady_speed(gps: Gps, half_window_s: float, speed_noise_m_s: float) -> np.n
     with np.errstate(divide="ignore", invalid="ignore"):
         kink = (v[j + 1] - v[j] + before * t[j] - after * t[j + 1]) / (before - after)
     placed = (kink > t[j]) & (kink < t[j + 1])
-    for offset in (0, 1):
-        steady[j[placed] + offset] = np.abs(kink[placed] - t[j[placed] + offset]) > half_window_s
+    start, end = window_s
+    for fix in (j[placed], j[placed] + 1):
+        steady[fix] = (kink[placed] < start[fix]) | (kink[placed] > end[fix])
     return steady
 
 
 def doppler_correction(world_from_cam, t_key_s, gps: Gps, driving_m_s: float, speed_noise_m_s: float) -> np.ndarray:
     """Per-keyframe scale correction from GPS Doppler speed, log-linear between fixes.
 
-    At each fix j where the car drives, r_j = v_j T / (SfM distance over t_j +- T/2), T the GPS
-    period: the SfM speed averaged over several keyframe steps (one step is 0.7% noisy on
-    curvy_road, its 1 s chords drift smoothly) against the Doppler speed (0.4% at 20 m/s).
+    At each fix j where the car drives, r_j = (Doppler distance over a window around t_j) /
+    (SfM distance over it), the window set by whichever sensor samples faster:
+
+    - GPS slower than keyframes (1 Hz): t_j +- T/2, T the GPS period, against v_j T. The SfM
+      speed is averaged over several keyframe steps (one step is 0.7% noisy on curvy_road, its
+      1 s chords drift smoothly) against the Doppler speed (0.4% at 20 m/s).
+    - GPS faster than keyframes (rear_end: 10 Hz against 0.3 s): from the keyframe before
+      t_j - T/2 to the one after t_j + T/2, against the Doppler speed integrated over it. A
+      window inside one keyframe interval measures only how the interpolation spreads that
+      interval's distance, which across a stop is no measurement at all (rear_end: applied
+      scale spread 57% -> 10%, fused RPE 0.041 -> 0.019 m). At 1 Hz the same widening lets the
+      speed's linear interpolation between fixes in (intersection RPE 0.081 -> 0.129 m).
+
     log r is interpolated linearly to the keyframes and held beyond the first / last fix, so the
     scale changes smoothly at the rate GPS resolves it. A median over a window of fixes instead
     steps the scale wherever a fix enters the window, and the speed with it (curvy_road, real
-    front end: fused RPE 0.19 -> 0.16 m, speed RMS 0.19 -> 0.14 m/s; intersection RPE 0.12 ->
-    0.14 m and rear_end 0.02 -> 0.04 m, where a chord across braking or an impact is unlike the
-    instantaneous Doppler speed). Ones where fewer than three fixes qualify."""
+    front end: fused RPE 0.19 -> 0.16 m, speed RMS 0.19 -> 0.14 m/s). Fixes whose window holds
+    a kink of the speed (steady_speed) are skipped; ones where fewer than three fixes qualify."""
     half_s = gps.period_s / 2
-    driving = np.nan_to_num(gps.speed_m_s) > driving_m_s
-    use = (gps.t_s - half_s >= t_key_s[0]) & (gps.t_s + half_s <= t_key_s[-1]) & driving & steady_speed(gps, half_s, speed_noise_m_s)
+    inside = (gps.t_s - half_s >= t_key_s[0]) & (gps.t_s + half_s <= t_key_s[-1])
+    gps_is_faster = gps.period_s < float(np.median(np.diff(t_key_s)))
+    if gps_is_faster:
+        first = np.clip(np.searchsorted(t_key_s, gps.t_s - half_s, side="right") - 1, 0, len(t_key_s) - 1)
+        last = np.clip(np.searchsorted(t_key_s, gps.t_s + half_s, side="left"), 0, len(t_key_s) - 1)
+        start, end = t_key_s[first], t_key_s[last]
+    else:
+        start, end = gps.t_s - half_s, gps.t_s + half_s
+    use = inside & (np.nan_to_num(gps.speed_m_s) > driving_m_s) & steady_speed(gps, (start, end), speed_noise_m_s)
     if use.sum() < 3:
         return np.ones(len(t_key_s))
-    t_fix, distance = gps.t_s[use], along_track_m(world_from_cam)
-    chord = np.interp(t_fix + half_s, t_key_s, distance) - np.interp(t_fix - half_s, t_key_s, distance)
-    return np.exp(np.interp(t_key_s, t_fix, np.log(gps.speed_m_s[use] * 2 * half_s / chord)))
+    start, end = start[use], end[use]
+    distance = along_track_m(world_from_cam)
+    sfm = np.interp(end, t_key_s, distance) - np.interp(start, t_key_s, distance)
+    if gps_is_faster:
+        travelled = doppler_distance_m(gps, end) - doppler_distance_m(gps, start)
+    else:
+        travelled = gps.speed_m_s[use] * (end - start)
+    return np.exp(np.interp(t_key_s, gps.t_s[use], np.log(travelled / sfm)))
+
+
+def doppler_distance_m(gps: Gps, t_s: np.ndarray) -> np.ndarray:
+    """Distance travelled from the first fix to ``t_s`` at the Doppler speed, linear between fixes
+    (the exact integral of that piecewise-linear speed)."""
+    v, t = np.nan_to_num(gps.speed_m_s), gps.t_s
+    at_fix = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * np.diff(t))])
+    i = np.clip(np.searchsorted(t, t_s, side="right") - 1, 0, len(t) - 2)
+    tau = t_s - t[i]
+    return at_fix[i] + v[i] * tau + 0.5 * (v[i + 1] - v[i]) / (t[i + 1] - t[i]) * tau**2
 
 
 def speed_scale_scatter(world_from_cam, t_key_s, gps: Gps, driving_m_s: float) -> float | None:
