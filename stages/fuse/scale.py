@@ -254,9 +254,8 @@ def steady_speed(gps: Gps, window_s: tuple[np.ndarray, np.ndarray], speed_noise_
     flagged[1:-1] = np.abs(v[2:] - 2 * v[1:-1] + v[:-2]) / 8 > KINK_NOISE_RATIO * max(speed_noise_m_s, 0.02)
     steady = ~flagged
     padded = np.concatenate([[True], flagged, [True]])
-    pair = np.flatnonzero(padded[1:-2] & padded[2:-1] & ~padded[:-3] & ~padded[3:])  # j, j+1 flagged alone
-    pair = pair[(pair >= 1) & (pair + 2 < len(gps))]
-    j = pair
+    j = np.flatnonzero(padded[1:-2] & padded[2:-1] & ~padded[:-3] & ~padded[3:])  # j, j+1 flagged alone
+    j = j[(j >= 1) & (j + 2 < len(gps))]
     before = (v[j] - v[j - 1]) / (t[j] - t[j - 1])
     after = (v[j + 2] - v[j + 1]) / (t[j + 2] - t[j + 1])
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -281,7 +280,7 @@ def doppler_correction(world_from_cam, t_key_s, gps: Gps, driving_m_s: float, sp
       t_j - T/2 to the one after t_j + T/2, against the Doppler speed integrated over it. A
       window inside one keyframe interval measures only how the interpolation spreads that
       interval's distance, which across a stop is no measurement at all (rear_end: applied
-      scale spread 57% -> 10%, fused RPE 0.041 -> 0.019 m). At 1 Hz the same widening lets the
+      scale spread 57% -> 11%, fused RPE 0.041 -> 0.019 m). At 1 Hz the same widening lets the
       speed's linear interpolation between fixes in (intersection RPE 0.081 -> 0.129 m).
 
     log r is interpolated linearly to the keyframes and held beyond the first / last fix, so the
