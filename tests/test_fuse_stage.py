@@ -191,8 +191,8 @@ def test_sfm_that_disagrees_with_gps_is_not_fused(tmp_path, name, rate_deg_s):
     bent[:, :3, 3] += start
     write_synthetic_sfm(run, t, bent, clip.camera_spec().mount.vehicle_from_cam(), SfmFaults(), seed=1)
     result = fuse(run, FuseConfig())
-    assert result.mode == "gps_only" and result.mode_reason in ("SfM disagrees with GPS", "no SfM model agrees with GPS")
-    assert any("not used" in w or "used GPS only" in w for w in result.warnings)
+    assert result.mode == "gps_only" and result.mode_reason == "no SfM model is usable (see warnings)"
+    assert any("not a rolling car; not used" in w for w in result.warnings)
     fused, gps_only = run.read_table("fuse", "trajectory.csv"), alone.read_table("fuse", "trajectory.csv")
     for column in ("x", "y", "yaw", "speed"):
         np.testing.assert_allclose(fused[column], gps_only[column], atol=1e-6)

@@ -538,7 +538,7 @@ def prepare(run: Run, cfg: FuseConfig) -> Prepared:
     reason = (
         "SfM and GPS fused" if models
         else "no SfM poses" if not inputs.models
-        else "no SfM model agrees with GPS" if use_sfm
+        else "no SfM model is usable (see warnings)" if use_sfm
         else f"SfM covers {100 * coverage:.0f}% of the clip (< {100 * cfg.min_sfm_coverage:.0f}%)"
     )  # fmt: skip
     return Prepared(
