@@ -13,8 +13,8 @@ grid, matching two profiles of the metric SfM model against the fixes:
 
 Speed changes and turns make the offset observable. Speed alone was not enough with real SfM on
 curvy_road, whose scale drifts by +-5% while the car holds 20-23 m/s: a 1.5 s shift came back
-1.38 s on one scenery seed and at the +5 s search bound on another. Its bends carry the timing
-instead. Each profile is scored per fix by a Tukey biweight of its residuals in units of their
+1.38 s on one scenery seed, and on another at the far end of the +-5 s search with the wrong
+sign (+4.89 s). Its bends carry the timing instead. Each profile is scored per fix by a Tukey biweight of its residuals in units of their
 robust sigma (robust_chi2), the two scores are summed, the minimum is refined by a parabola,
 and the standard error follows from the curvature of the summed chi-square, sigma_d^2 =
 2 / chi2''. At constant speed on a straight road sigma_d is large, and says so.
@@ -57,8 +57,8 @@ class Profiles:
 def profiles(t_key_s: np.ndarray, world_from_vehicle: np.ndarray, antenna_m: np.ndarray) -> Profiles:
     """Speed and direction of travel of the antenna per keyframe step of metric vehicle poses.
     The heading is the sum of the steps' yaw about the vehicle's own up axis (no gravity needed);
-    the antenna's own track matters in a bend, where it leads the heading (0.4 deg, 0.07 s of
-    timing, on curvy_road)."""
+    the antenna's own track matters in a bend, where it leads the heading by about w r_x / v
+    (worked out for curvy_road: 0.1 rad/s x 1.3 m / 20 m/s = 0.4 deg, 0.07 s at that turn rate)."""
     world_from_antenna = world_from_vehicle @ geometry.pose(np.eye(3), antenna_m)
     rel = geometry.relative_steps(world_from_antenna)
     heading = np.concatenate([[0.0], np.cumsum(geometry.yaw_pitch_roll(rel[:, :3, :3])[:, 0])])[:-1]
