@@ -1,23 +1,37 @@
-"""The ``reenact`` command: a thin layer over :mod:`pipeline.runner` and :mod:`pipeline.bench`."""
+"""The ``reenact`` command: a thin layer over :mod:`pipeline.runner` and :mod:`pipeline.bench`.
+
+Every way a command can end is decided in :func:`main`: a bad input or an unusable output folder is
+one line ``reenact: error: <file>: <problem>`` and exit 2; Ctrl-C and SIGTERM are
+``reenact: interrupted`` and exit 130 / 143; a bug is one line pointing at a log holding the
+traceback, and exit 1. No traceback reaches the terminal.
+"""
 from __future__ import annotations
 
+import os
+import signal
 import sys
+import tempfile
+import traceback
 from pathlib import Path
 from typing import Annotated, Optional
 
 import typer
+from typer._click.exceptions import ClickException, NoArgsIsHelpError
 
 from pipeline import __version__
 from pipeline.registry import BY_NAME, STAGES
-from stages.errors import InputError
+from stages.errors import InputError, Interrupted
 
 app = typer.Typer(
     help="reenact: dashcam clip + GPS -> metric trajectory -> physics reenactment.",
     no_args_is_help=True,
     add_completion=False,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,
 )
 STAGE_NAMES = ", ".join(s.name for s in STAGES)
+EXIT_INPUT_ERROR = 2
+EXIT_BUG = 1
 
 
 def _version(value: bool) -> None:
@@ -27,7 +41,7 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def main(
+def callback(
     ctx: typer.Context,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars or stage messages.")] = False,
     version: Annotated[
@@ -42,16 +56,11 @@ def _reporter(ctx: typer.Context):
     return (lambda line: None) if quiet else (lambda line: typer.echo(line, err=True))
 
 
-def _fail(exc: InputError) -> None:
-    typer.echo(f"reenact: error: {exc}", err=True)
-    raise typer.Exit(code=2)
-
-
 def _parse_sets(pairs: list[str]) -> dict[str, str]:
     overrides = {}
     for pair in pairs:
         field, sep, value = pair.partition("=")
-        if not sep or not field:
+        if not sep or not field.strip():
             raise InputError(None, f"--set expects FIELD=VALUE, got '{pair}'")
         overrides[field.strip()] = value.strip()
     return overrides
@@ -69,15 +78,12 @@ def run(
     from pipeline.config import load_scene
     from pipeline.runner import run_pipeline
 
-    try:
-        if until is not None and until not in BY_NAME:
-            raise InputError(None, f"--until: unknown stage '{until}' (stages: {STAGE_NAMES})")
-        if out is None:
-            _, scene, _ = load_scene(clip_or_scene)
-            out = Path("outputs") / scene.name
-        result = run_pipeline(clip_or_scene, out, until, force, ctx.obj["quiet"], _reporter(ctx))
-    except InputError as exc:
-        _fail(exc)
+    if until is not None and until not in BY_NAME:
+        raise InputError(None, f"--until: unknown stage '{until}' (stages: {STAGE_NAMES})")
+    if out is None:
+        _, scene, _ = load_scene(clip_or_scene)
+        out = Path("outputs") / scene.name
+    result = run_pipeline(clip_or_scene, out, until, force, ctx.obj["quiet"], _reporter(ctx))
     _reporter(ctx)(f"run folder: {result.root}")
 
 
@@ -94,12 +100,9 @@ def stage(
     """Run one stage on a run folder whose earlier stages' artifacts exist."""
     from pipeline.runner import run_one_stage
 
-    try:
-        if name not in BY_NAME:
-            raise InputError(None, f"unknown stage '{name}' (stages: {STAGE_NAMES})")
-        run_one_stage(name, run_dir, _parse_sets(set_), force, ctx.obj["quiet"], _reporter(ctx))
-    except InputError as exc:
-        _fail(exc)
+    if name not in BY_NAME:
+        raise InputError(None, f"unknown stage '{name}' (stages: {STAGE_NAMES})")
+    run_one_stage(name, run_dir, _parse_sets(set_), force, ctx.obj["quiet"], _reporter(ctx))
 
 
 @app.command()
@@ -113,18 +116,62 @@ def bench(
     """Benchmark the stages on the sample clips: print a table, write bench.json."""
     from pipeline.bench import run_bench
 
+    run_bench(clips or None, out, ctx.obj["quiet"], typer.echo)
+
+
+def _error(line: str, code: int) -> int:
+    typer.echo(f"reenact: {line}", err=True)
+    return code
+
+
+def _os_problem(exc: OSError) -> str:
+    where = exc.filename if exc.filename is not None else None
+    what = exc.strerror or str(exc)
+    return f"{where}: {what}" if where else what
+
+
+def _bug_report(exc: BaseException) -> str:
+    """Write the traceback of an unexpected error to a log file; return the file's path."""
+    fd, path = tempfile.mkstemp(prefix="reenact-error-", suffix=".log")
+    with os.fdopen(fd, "w") as log:
+        log.write(f"reenact {__version__}, argv {sys.argv!r}\n")
+        log.write("".join(traceback.format_exception(exc)))
+    return path
+
+
+def _raise_interrupted(signum, frame) -> None:
+    raise Interrupted(signum)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run one command; every outcome becomes an exit code and at most one line on stderr."""
+    # Both signals unwind as Interrupted, which typer does not swallow as it does KeyboardInterrupt.
+    previous = {s: signal.signal(s, _raise_interrupted) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
-        run_bench(clips or None, out, ctx.obj["quiet"], typer.echo)
+        result = app(args=argv, prog_name="reenact", standalone_mode=False)
+        return result if isinstance(result, int) else 0
     except InputError as exc:
-        _fail(exc)
+        return _error(f"error: {exc}", EXIT_INPUT_ERROR)
+    except NoArgsIsHelpError as exc:
+        typer.echo(exc.format_message(), err=True)
+        return EXIT_INPUT_ERROR
+    except ClickException as exc:  # usage: a missing argument, an unknown option
+        return _error(f"error: {exc.format_message()} (see 'reenact --help')", EXIT_INPUT_ERROR)
+    except Interrupted as exc:
+        return _error("interrupted", 128 + exc.signum)
+    except OSError as exc:  # the output folder: unwritable, full disk, a file in the way
+        return _error(f"error: {_os_problem(exc)}", EXIT_INPUT_ERROR)
+    except Exception as exc:  # noqa: BLE001 - a bug: one line here, the traceback in a log
+        if os.environ.get("REENACT_TRACEBACK"):
+            raise
+        return _error(f"internal error: {type(exc).__name__}: {exc} (a bug; traceback in {_bug_report(exc)})", EXIT_BUG)
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 def entry() -> None:
-    try:
-        app()
-    except KeyboardInterrupt:
-        typer.echo("reenact: interrupted", err=True)
-        sys.exit(130)
+    sys.exit(main())
 
 
 if __name__ == "__main__":

@@ -7,14 +7,14 @@ import json
 import platform
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from pipeline import __version__
 from stages.artifacts import Run, read_json, to_jsonable, write_json
 
 PACKAGES = (
     "numpy", "scipy", "opencv-python-headless", "pycolmap", "gtsam", "mujoco", "rerun-sdk",
-    "pymap3d", "pynmea2", "gpxpy", "pydantic", "typer", "tqdm", "PyYAML",
+    "pymap3d", "pynmea2", "gpxpy", "pydantic", "typer", "tqdm", "PyYAML", "filelock",
 )  # fmt: skip
 
 
@@ -47,12 +47,34 @@ def package_versions() -> dict[str, str]:
 
 
 class Manifest:
-    """``run.json`` read on open, updated in memory, written atomically on every change."""
+    """``run.json`` read on open, updated in memory, written atomically on every change.
 
-    def __init__(self, run: Run):
+    A damaged ``run.json`` (edited by hand, or cut short by a full disk) is moved aside and a new
+    one begun: nothing in it is needed to serve a result, since every stage output describes
+    itself (``<stage>/provenance.json``), so a damaged manifest costs at most a re-run.
+    """
+
+    def __init__(self, run: Run, report: Callable[[str], None] = lambda line: None):
         self.path = run.root / Run.MANIFEST
-        self.data: dict[str, Any] = read_json(self.path) if self.path.exists() else {"created_utc": now_utc()}
+        self.data: dict[str, Any] = self._load(report)
         self.data.setdefault("stages", {})
+        for name, record in self.data["stages"].items():
+            if record.get("status") == "running":  # its process died: the caller holds the lock now
+                record.update(status="failed", error="interrupted: the process ended before the stage finished")
+
+    def _load(self, report: Callable[[str], None]) -> dict[str, Any]:
+        if not self.path.exists():
+            return {"created_utc": now_utc()}
+        try:
+            data = read_json(self.path)
+            if isinstance(data, dict) and isinstance(data.get("stages", {}), dict):
+                return data
+        except (ValueError, OSError):
+            pass
+        aside = self.path.with_name(f"{self.path.name}.damaged-{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%S}")
+        self.path.rename(aside)
+        report(f"{self.path}: damaged, moved to {aside.name}; the stages' outputs describe themselves and are kept")
+        return {"created_utc": now_utc()}
 
     @property
     def exists(self) -> bool:

@@ -38,3 +38,12 @@ def stages_until(until: str | None) -> tuple[StageSpec, ...]:
         return STAGES
     names = [s.name for s in STAGES]
     return STAGES[: names.index(until) + 1]
+
+
+def downstream_of(name: str) -> tuple[StageSpec, ...]:
+    """The stages that read ``name``'s output, directly or through another stage, in order."""
+    affected = {name}
+    for spec in STAGES:
+        if affected.intersection(spec.reads):
+            affected.add(spec.name)
+    return tuple(s for s in STAGES if s.name in affected and s.name != name)

@@ -1,69 +1,174 @@
-"""Running stages on a run folder: skip what is unchanged, stage outputs atomically, record it."""
+"""Running stages on a run folder: one process at a time, skip only what provably has not changed,
+never lose a good output.
+
+- **Lock.** A command holds ``<run>/.lock`` while it works; a second ``reenact`` on the same folder
+  refuses with one line (:func:`locked_run`).
+- **Self-describing outputs.** A stage writes into a hidden staging folder; its last file is
+  ``provenance.json`` with the fingerprint the output was made under, and the folder replaces the
+  stage's previous one only then (:meth:`stages.artifacts.Run.writing`). A failed, interrupted or
+  killed re-run leaves the previous output in place, and a skip decision reads the fingerprint
+  from the output itself, so ``run.json`` and the folders cannot disagree about what is there.
+- **Fingerprint.** The stage's name and config, the source of every project module it imports
+  (:mod:`pipeline.codehash`), the versions of the libraries, the sha256 of the scene record and
+  of every input file as it is *now*, and the fingerprints of the outputs it reads.
+- **Status** in ``run.json`` per stage: ``done``, ``failed`` (with the error; the previous output,
+  if any, is kept), ``stale`` (made from an upstream output that has since changed or whose re-run
+  failed), ``not_applicable``. A stage refuses to run on an upstream stage that is not ``done``.
+"""
 from __future__ import annotations
 
-import inspect
-import shutil
+import os
 import time
+from contextlib import contextmanager
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
+from filelock import FileLock, Timeout
+
+from pipeline.codehash import source_hash
 from pipeline.config import load_scene, stage_config_from
-from pipeline.manifest import Manifest, fingerprint, now_utc, sha256_file
-from pipeline.registry import BY_NAME, STAGES, StageSpec, stages_until
-from stages.artifacts import Run, to_jsonable, write_json
+from pipeline.manifest import Manifest, fingerprint, now_utc, package_versions, sha256_file
+from pipeline.registry import BY_NAME, STAGES, StageSpec, downstream_of, stages_until
+from stages.artifacts import Run, read_json, to_jsonable, write_json
+from stages.errors import InputError
 from stages.scene import Scene
 
 Report = Callable[[str], None]
+PROVENANCE = "provenance.json"
+LOCK = ".lock"
+LOCK_OWNER = ".lock.owner"
 
 
-def input_files(scene: Scene, scene_file: Path) -> dict[str, Path]:
-    files = {"scene": scene_file, "video": scene.video, "gps": scene.gps, "camera": scene.camera}
-    files["ego.trajectory"] = scene.ego.trajectory
+# -- the lock -----------------------------------------------------------------------------------
+def _make_run_folder(root: Path) -> None:
+    if root.exists() and not root.is_dir():
+        raise InputError(root, "the run folder is a file; choose another --out")
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(root, f"cannot create the run folder ({exc.strerror or exc})") from None
+    if not os.access(root, os.W_OK | os.X_OK):
+        raise InputError(root, "the run folder is not writable")
+
+
+@contextmanager
+def locked_run(root: Path, quiet: bool) -> Iterator[Run]:
+    """The run folder, held by this process until the block ends (a killed process lets go)."""
+    root = Path(root)
+    _make_run_folder(root)
+    lock = FileLock(root / LOCK)
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        owner = (root / LOCK_OWNER).read_text().strip() if (root / LOCK_OWNER).is_file() else "another process"
+        raise InputError(root, f"in use by another reenact ({owner}); wait for it to end or choose another --out") from None
+    try:
+        (root / LOCK_OWNER).write_text(f"pid {os.getpid()}, since {now_utc()}\n")
+        run = Run(root, quiet=quiet)
+        run.recover()
+        yield run
+    finally:
+        (root / LOCK_OWNER).unlink(missing_ok=True)
+        lock.release()
+
+
+# -- fingerprints -------------------------------------------------------------------------------
+def input_files(scene: Scene) -> dict[str, Path]:
+    files = {"video": scene.video, "gps": scene.gps, "camera": scene.camera, "ego.trajectory": scene.ego.trajectory}
     files.update({f"vehicles.{v.name}.trajectory": v.trajectory for v in scene.vehicles})
     return {k: v for k, v in files.items() if v is not None}
 
 
-def prepare_run(clip_or_scene: Path, out: Path, quiet: bool) -> Run:
-    """Validate the scene and record it, its input hashes and the resolved config in the run folder."""
-    scene_file, scene, configs = load_scene(clip_or_scene)
-    run = Run(out, quiet=quiet)
-    run.root.mkdir(parents=True, exist_ok=True)
-    manifest = Manifest(run)
-    manifest.data["scene_file"] = str(scene_file.resolve())
-    manifest.data["inputs"] = {
-        k: {"path": str(p), "sha256": sha256_file(p), "bytes": p.stat().st_size} for k, p in input_files(scene, scene_file).items()
-    }
-    manifest.data["config"] = {s.name: asdict(getattr(configs, s.name)) for s in STAGES}
-    write_json(run.root / Run.SCENE, scene)
-    manifest.save()
-    return run
+def hash_inputs(run: Run) -> dict[str, dict]:
+    """sha256 of the scene record and of every file it names, read now (a file edited since the
+    run began is seen); a file that has gone missing is an input error naming it."""
+    scene = run.scene()
+    hashed = {"scene.json": run.root / Run.SCENE, **input_files(scene)}
+    found = {}
+    for key, path in hashed.items():
+        if not Path(path).is_file():
+            raise InputError(path, f"input '{key}' of this run no longer exists")
+        found[key] = {"path": str(path), "sha256": sha256_file(path), "bytes": Path(path).stat().st_size}
+    return found
 
 
-def stage_code_hash(spec: StageSpec) -> str:
-    """sha256 over the stage's source: its module, or every module of its package."""
-    source = Path(inspect.getsourcefile(spec.run))
-    files = sorted(source.parent.rglob("*.py")) if source.parent.name != "stages" else [source]
-    return fingerprint([sha256_file(f) for f in files])
+def output_files(folder: Path) -> dict[str, str]:
+    """sha256 of every file of a stage's output folder but its provenance, by relative path."""
+    files = sorted(p for p in folder.rglob("*") if p.is_file() and p.name != PROVENANCE)
+    return {str(p.relative_to(folder)): sha256_file(p) for p in files}
 
 
-def stage_fingerprint(manifest: Manifest, spec: StageSpec, config) -> str:
-    upstream = {name: manifest.stage(name).get("fingerprint") for name in spec.reads}
-    inputs = {k: v["sha256"] for k, v in manifest.data.get("inputs", {}).items()}
-    return fingerprint(manifest.data.get("reenact"), stage_code_hash(spec), spec.name, config, inputs, upstream)
+def provenance(run: Run, name: str) -> dict | None:
+    """What a stage's output on disk was made from, or None when there is no complete output:
+    none written, or a file of it changed or gone since (then it is made again, never served)."""
+    folder = run.root / name
+    try:
+        record = read_json(folder / PROVENANCE)
+        if output_files(folder) == record["files"]:
+            return record
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    return None
 
 
-def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report) -> str:
-    """Run one stage unless its inputs and config are unchanged; returns 'done' or 'skipped'."""
-    manifest = Manifest(run)
-    if not manifest.exists:
-        manifest.save()
-    key = stage_fingerprint(manifest, spec, config)
-    previous = manifest.stage(spec.name)
-    if not force and previous.get("status") == "done" and previous.get("fingerprint") == key and (run.root / spec.name).is_dir():
+def upstream_fingerprints(run: Run, spec: StageSpec) -> dict[str, str | None]:
+    return {name: (provenance(run, name) or {}).get("fingerprint") for name in spec.reads}
+
+
+def stage_fingerprint(run: Run, manifest: Manifest, spec: StageSpec, config) -> str:
+    inputs = {k: v["sha256"] for k, v in manifest.data["inputs"].items()}
+    return fingerprint(
+        package_versions(), source_hash(spec.run), spec.name, config, inputs, upstream_fingerprints(run, spec)
+    )
+
+
+# -- statuses -----------------------------------------------------------------------------------
+def _blocking_upstream(run: Run, manifest: Manifest, spec: StageSpec) -> str | None:
+    """Why the stages ``spec`` reads do not make a sound input, or None when they do."""
+    for name in spec.reads:
+        record = manifest.stage(name)
+        status = record.get("status")
+        if status == "not_applicable":
+            continue
+        if status == "failed":
+            return f"stage '{name}' failed on its last run ({record.get('error')}); re-run it before '{spec.name}'"
+        if status == "stale":
+            return f"stage '{name}' is stale ({record.get('reason')}); re-run it before '{spec.name}'"
+        if provenance(run, name) is None:
+            return f"stage '{name}' has no output; run it before '{spec.name}'"
+    return None
+
+
+def _mark_downstream_stale(run: Run, manifest: Manifest, name: str, reason: str) -> None:
+    for spec in downstream_of(name):
+        record = manifest.stage(spec.name)
+        if provenance(run, spec.name) is not None and record.get("status") in ("done", "stale"):
+            manifest.set_stage(spec.name, **{**record, "status": "stale", "reason": reason})
+
+
+def _describe(exc: BaseException) -> str:
+    return str(exc) or type(exc).__name__
+
+
+# -- running ------------------------------------------------------------------------------------
+def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, manifest: Manifest | None = None) -> str:
+    """Run one stage unless its output on disk was made from exactly these inputs, code and
+    config; returns 'done' or 'skipped'. The caller holds the run folder's lock."""
+    manifest = manifest or Manifest(run)
+    if not manifest.data.get("inputs"):
+        manifest.data["inputs"] = hash_inputs(run)
+    blocked = _blocking_upstream(run, manifest, spec)
+    if blocked:
+        raise InputError(run.root / Run.MANIFEST, blocked)
+    key = stage_fingerprint(run, manifest, spec, config)
+    output = provenance(run, spec.name)
+    if not force and output is not None and output["fingerprint"] == key:
+        manifest.set_stage(spec.name, status="done", **output)
         report(f"{spec.name}: unchanged, skipped (use --force to redo)")
         return "skipped"
-    manifest.set_stage(spec.name, status="running", fingerprint=key, started_utc=now_utc())
+    kept = {"previous_output": output} if output else {}
+    manifest.set_stage(spec.name, status="running", pid=os.getpid(), started_utc=now_utc(), **kept)
     start = time.perf_counter()
     try:
         with run.writing(spec.name):
@@ -71,41 +176,70 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report) ->
             wall_time_s = time.perf_counter() - start
             stats = {**(asdict(result) if is_dataclass(result) else dict(result or {})), "wall_time_s": wall_time_s}
             run.write_json(spec.name, "stats.json", stats)
+            record = {
+                "fingerprint": key, "config": to_jsonable(config), "upstream": upstream_fingerprints(run, spec),
+                "inputs": manifest.data["inputs"], "wall_time_s": wall_time_s, "finished_utc": now_utc(),
+                "files": output_files(run.dir(spec.name)),
+            }  # fmt: skip
+            run.write_json(spec.name, PROVENANCE, record)  # last: it marks the output complete
     except BaseException as exc:
-        shutil.rmtree(run.root / spec.name, ignore_errors=True)  # no stale folder of an older run
-        manifest.set_stage(spec.name, status="failed", fingerprint=key, error=str(exc) or type(exc).__name__, finished_utc=now_utc())
+        manifest.set_stage(
+            spec.name, status="failed", error=_describe(exc), failed_utc=now_utc(), attempted_config=to_jsonable(config), **kept
+        )
+        _mark_downstream_stale(run, manifest, spec.name, f"'{spec.name}' failed on its last run; made from its previous output")
         raise
-    manifest.set_stage(
-        spec.name, status="done", fingerprint=key, config=to_jsonable(config), wall_time_s=wall_time_s, finished_utc=now_utc()
-    )
+    manifest.set_stage(spec.name, status="done", **record)
+    _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")
     report(f"{spec.name}: done in {wall_time_s:.2f} s -> {run.root / spec.name}")
     return "done"
 
 
+def prepare_run(clip_or_scene: Path, out: Path, quiet: bool) -> Run:
+    """Validate the scene and record it, its input hashes and the resolved config in the run
+    folder (not locked: for a folder this process owns, like the benchmark's)."""
+    scene_file, scene, configs = load_scene(clip_or_scene)
+    run = Run(out, quiet=quiet)
+    _make_run_folder(run.root)
+    _record_scene(run, Manifest(run), scene_file, scene, configs)
+    return run
+
+
+def _record_scene(run: Run, manifest: Manifest, scene_file: Path, scene: Scene, configs) -> None:
+    write_json(run.root / Run.SCENE, scene)
+    manifest.data["scene_file"] = str(scene_file.resolve())
+    manifest.data["inputs"] = hash_inputs(run)
+    manifest.data["config"] = {s.name: asdict(getattr(configs, s.name)) for s in STAGES}
+    manifest.save()
+
+
 def run_pipeline(clip_or_scene: Path, out: Path, until: str | None, force: bool, quiet: bool, report: Report) -> Run:
-    run = prepare_run(clip_or_scene, out, quiet)
-    manifest = Manifest(run)
-    has_video = run.scene().video is not None
-    for spec in stages_until(until):
-        if spec.needs_video and not has_video:
-            manifest.set_stage(spec.name, status="not_applicable", reason="the scene has no video")
-            report(f"{spec.name}: not applicable (the scene has no video)")
-            continue
-        config = stage_config_from(spec.name, manifest.data["config"][spec.name], run.root / Run.MANIFEST)
-        run_stage(run, spec, config, force, report)
+    scene_file, scene, configs = load_scene(clip_or_scene)
+    with locked_run(out, quiet) as run:
+        manifest = Manifest(run, report)
+        _record_scene(run, manifest, scene_file, scene, configs)
+        for spec in stages_until(until):
+            if spec.needs_video and scene.video is None:
+                manifest.set_stage(spec.name, status="not_applicable", reason="the scene has no video")
+                report(f"{spec.name}: not applicable (the scene has no video)")
+                continue
+            config = stage_config_from(spec.name, manifest.data["config"][spec.name], run.root / Run.MANIFEST)
+            run_stage(run, spec, config, force, report, manifest)
     return run
 
 
 def run_one_stage(name: str, run_dir: Path, overrides: dict[str, str], force: bool, quiet: bool, report: Report) -> Run:
-    """``reenact stage NAME RUN_DIR``: one stage with the run's recorded config plus ``--set`` overrides."""
+    """``reenact stage NAME RUN_DIR``: one stage with the run's recorded config plus ``--set``
+    overrides, which are recorded in ``run.json`` only when the stage succeeds."""
     spec = BY_NAME[name]
-    run = Run(run_dir, quiet=quiet)
-    manifest = Manifest(run)
-    recorded = manifest.data.get("config", {}).get(name, {})
-    config = stage_config_from(name, recorded, run.root / Run.MANIFEST, overrides)
-    if overrides:
+    run_dir = Path(run_dir)
+    if not (run_dir / Run.SCENE).is_file():
+        raise InputError(run_dir / Run.SCENE, "missing; start the run with 'reenact run CLIP_OR_SCENE'")
+    with locked_run(run_dir, quiet) as run:
+        manifest = Manifest(run, report)
+        manifest.data["inputs"] = hash_inputs(run)
+        recorded = manifest.data.get("config", {}).get(name) or (provenance(run, name) or {}).get("config", {})
+        config = stage_config_from(name, recorded, run.root / Run.MANIFEST, overrides)
+        run_stage(run, spec, config, force, report, manifest)
         manifest.data.setdefault("config", {})[name] = asdict(config)
-        run.root.mkdir(parents=True, exist_ok=True)
         manifest.save()
-    run_stage(run, spec, config, force, report)
     return run

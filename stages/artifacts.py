@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from contextlib import contextmanager
 from dataclasses import asdict, is_dataclass
 from pathlib import Path
@@ -121,6 +122,18 @@ def read_table(path: Path) -> Table:
     return {name: _column([r[i].strip() for r in body]) for i, name in enumerate(header)}
 
 
+@contextmanager
+def _damaged_artifact(path: Path, remedy: str = "re-run the stage that wrote it") -> Iterator[None]:
+    """An artifact that does not parse (edited by hand, damaged on disk) as an input error."""
+    from stages.errors import InputError
+
+    try:
+        yield
+    except (ValueError, KeyError, EOFError, OSError, zipfile.BadZipFile) as exc:  # pydantic's errors are ValueErrors
+        first_line = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(path, f"damaged ({first_line}); {remedy}") from None
+
+
 class Run:
     """A run folder: ``<root>/<stage>/<artifact>`` plus ``run.json`` and ``scene.json``."""
 
@@ -152,11 +165,14 @@ class Run:
 
     @contextmanager
     def writing(self, stage: str) -> Iterator[Path]:
-        """Stage a stage's outputs; replace the stage folder only if the block succeeds."""
+        """Stage a stage's outputs; replace the stage folder only if the block succeeds.
+
+        The previous folder survives anything that stops the block (an error, Ctrl-C, SIGTERM,
+        kill -9, a full disk): it is renamed aside only once the new one is complete, and
+        :meth:`recover` puts it back if the process dies between the two renames."""
         if stage in self._staging:
             raise RuntimeError(f"the '{stage}' stage is already being written")
-        final = self.root / stage
-        staging = self.root / f".{stage}.partial"
+        final, staging, retired = self._stage_folders(stage)
         shutil.rmtree(staging, ignore_errors=True)
         staging.mkdir(parents=True)
         self._staging[stage] = staging
@@ -167,25 +183,44 @@ class Run:
             raise
         finally:
             self._staging.pop(stage, None)
-        retired = self.root / f".{stage}.old"
         shutil.rmtree(retired, ignore_errors=True)
         if final.exists():
             final.rename(retired)
         staging.rename(final)
         shutil.rmtree(retired, ignore_errors=True)
 
+    def _stage_folders(self, stage: str) -> tuple[Path, Path, Path]:
+        """The stage's folder, its staging folder and where the previous one waits to be removed."""
+        return self.root / stage, self.root / f".{stage}.partial", self.root / f".{stage}.old"
+
+    def recover(self) -> None:
+        """Undo what a killed process left: a staging folder is dropped, and a previous output that
+        was renamed aside while its replacement had not yet moved in is put back."""
+        for retired in self.root.glob(".*.old"):
+            final = self.root / retired.name[1 : -len(".old")]
+            if final.exists():
+                shutil.rmtree(retired, ignore_errors=True)
+            else:
+                retired.rename(final)
+        for staging in self.root.glob(".*.partial"):
+            shutil.rmtree(staging, ignore_errors=True)
+
     # -- typed access --------------------------------------------------------------------------
     def write_table(self, stage: str, name: str, table: Mapping[str, Sequence | np.ndarray]) -> Path:
         return write_table(self.path(stage, name), table)
 
     def read_table(self, stage: str, name: str) -> Table:
-        return read_table(self.require(stage, name))
+        path = self.require(stage, name)
+        with _damaged_artifact(path):
+            return read_table(path)
 
     def write_json(self, stage: str, name: str, obj: Any) -> Path:
         return write_json(self.path(stage, name), obj)
 
     def read_json(self, stage: str, name: str) -> Any:
-        return read_json(self.require(stage, name))
+        path = self.require(stage, name)
+        with _damaged_artifact(path):
+            return read_json(path)
 
     def write_npz(self, stage: str, name: str, **arrays: np.ndarray) -> Path:
         path = self.path(stage, name)
@@ -195,7 +230,8 @@ class Run:
         return path
 
     def read_npz(self, stage: str, name: str) -> dict[str, np.ndarray]:
-        with np.load(self.require(stage, name)) as data:
+        path = self.require(stage, name)
+        with _damaged_artifact(path), np.load(path) as data:
             return {k: data[k] for k in data.files}
 
     def require(self, stage: str, name: str) -> Path:
@@ -216,4 +252,5 @@ class Run:
         path = self.root / self.SCENE
         if not path.exists():
             raise InputError(path, "missing; start the run with 'reenact run CLIP_OR_SCENE'")
-        return load_scene_json(path)
+        with _damaged_artifact(path, "start the run again with 'reenact run CLIP_OR_SCENE'"):
+            return load_scene_json(path)

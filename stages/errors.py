@@ -1,6 +1,7 @@
 """The one error type a user sees: a bad input, named by file and problem."""
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 
 
@@ -11,3 +12,12 @@ class InputError(Exception):
         self.path = None if path is None else Path(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}" if self.path else problem)
+
+
+class Interrupted(BaseException):
+    """SIGINT or SIGTERM arrived: unwinds like KeyboardInterrupt, so staged outputs are discarded
+    and nothing half-written is left, but is not caught by ``except Exception``."""
+
+    def __init__(self, signum: int):
+        self.signum = int(signum)
+        super().__init__(f"interrupted by {signal.Signals(self.signum).name}")

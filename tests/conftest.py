@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import datetime as dt
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -95,3 +96,38 @@ def make_clip(tmp_path):
         return clip
 
     return make
+
+
+@dataclass
+class CliResult:
+    code: int
+    out: str
+    err: str
+
+    @property
+    def lines(self) -> list[str]:
+        return [line for line in (self.out + self.err).splitlines() if line.strip()]
+
+
+@pytest.fixture
+def cli(capsys):
+    """``reenact`` in-process: ``cli("run", clip, "--out", out)`` returns the exit code and output."""
+    from pipeline.cli import main
+
+    def invoke(*args) -> CliResult:
+        capsys.readouterr()
+        code = main([str(a) for a in args])
+        captured = capsys.readouterr()
+        return CliResult(code, captured.out, captured.err)
+
+    return invoke
+
+
+def assert_clean_failure(result: CliResult, *fragments: str, code: int = 2) -> str:
+    """One line on the terminal, exit ``code``, no traceback; the line holds every fragment."""
+    assert result.code == code, (result.code, result.lines)
+    assert len(result.lines) == 1, result.lines
+    assert "Traceback" not in result.err
+    for fragment in fragments:
+        assert fragment in result.lines[0], result.lines[0]
+    return result.lines[0]
