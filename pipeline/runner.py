@@ -42,9 +42,9 @@ LOCK_OWNER = ".lock.owner"
 
 # -- the lock -----------------------------------------------------------------------------------
 def _make_run_folder(root: Path) -> None:
-    if root.exists() and not root.is_dir():
-        raise InputError(root, "the run folder is a file; choose another --out")
     try:
+        if root.exists() and not root.is_dir():
+            raise InputError(root, "the run folder is a file; choose another --out")
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(root, f"cannot create the run folder ({exc.strerror or exc})") from None
@@ -136,7 +136,7 @@ def _blocking_upstream(run: Run, manifest: Manifest, spec: StageSpec) -> str | N
         if status == "stale":
             return f"stage '{name}' is stale ({record.get('reason')}); re-run it before '{spec.name}'"
         if provenance(run, name) is None:
-            return f"stage '{name}' has no output; run it before '{spec.name}'"
+            return f"stage '{name}' has no complete output (never run, or changed since); run it before '{spec.name}'"
     return None
 
 
@@ -187,6 +187,9 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
             spec.name, status="failed", error=_describe(exc), failed_utc=now_utc(), attempted_config=to_jsonable(config), **kept
         )
         _mark_downstream_stale(run, manifest, spec.name, f"'{spec.name}' failed on its last run; made from its previous output")
+        if isinstance(exc, OSError):  # a full disk, a file that cannot be read or written
+            where = exc.filename or run.root / spec.name
+            raise InputError(where, f"stage '{spec.name}' stopped: {exc.strerror or exc}; its previous output is kept") from None
         raise
     manifest.set_stage(spec.name, status="done", **record)
     _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")
