@@ -15,7 +15,10 @@ from pydantic import BaseModel, ConfigDict, TypeAdapter, create_model
 from pipeline.registry import STAGES
 from stages.config import load_yaml, validate_record
 from stages.errors import InputError
-from stages.scene import SCENE_ADAPTER, Scene
+from stages.geodesy import EnuFrame
+from stages.scene import SCENE_ADAPTER, Scene, plain_name
+from stages.simulate.presets import vehicle_preset
+from stages.trajectory import read_trajectory
 
 SCENE_FILE = "scene.yaml"
 
@@ -39,16 +42,20 @@ def scene_path(clip_or_scene: Path) -> Path:
 
 
 def _resolve(scene_file: Path, field: str, value: Path | None) -> Path | None:
-    """An input path made absolute against the scene's folder; it must stay inside it and exist."""
+    """An input path made absolute against the scene's folder; it must stay inside it, also
+    once symlinks are followed, and exist. The path keeps its own name (its suffix says its format)."""
     if value is None:
         return None
     folder = Path(os.path.abspath(scene_file.parent))
-    resolved = Path(os.path.normpath(folder / value))
-    if not resolved.is_relative_to(folder):
+    absolute = Path(os.path.normpath(folder / value))
+    if not absolute.is_relative_to(folder):
         raise InputError(scene_file, f"field '{field}': path '{value}' escapes the scene's folder")
-    if not resolved.is_file():
+    target = absolute.resolve()
+    if not target.is_relative_to(folder.resolve()):
+        raise InputError(scene_file, f"field '{field}': path '{value}' escapes the scene's folder (a link to {target})")
+    if not absolute.is_file():
         raise InputError(scene_file, f"field '{field}': no such file '{value}'")
-    return resolved
+    return absolute
 
 
 def resolve_paths(scene_file: Path, scene: Scene) -> Scene:
@@ -66,18 +73,44 @@ def resolve_paths(scene_file: Path, scene: Scene) -> Scene:
     )
 
 
+def _frame(scene: Scene) -> EnuFrame | None:
+    return EnuFrame(scene.origin.lat, scene.origin.lon, scene.origin.alt) if scene.origin else None
+
+
+def check_vehicles(scene_file: Path, scene: Scene) -> None:
+    """Every vehicle's preset and overrides valid and its trajectory file readable, also of the
+    vehicles no stage simulates yet, so a bad file is refused before any stage runs."""
+    frame = _frame(scene)
+    for where, vehicle in [("ego", scene.ego), *((f"vehicles.{i}", v) for i, v in enumerate(scene.vehicles))]:
+        vehicle_preset(vehicle.preset, vehicle.overrides, scene_file, where)
+        if vehicle.trajectory is not None:
+            read_trajectory(vehicle.trajectory, frame)
+
+
+def resolve_stage_paths(scene_file: Path, scene: Scene, configs: BaseModel) -> BaseModel:
+    """The simulate stage's trajectory file, like every file the scene names, lies in its folder
+    and is read at once."""
+    simulate = configs.simulate
+    trajectory = _resolve(scene_file, "stages.simulate.trajectory", simulate.trajectory)
+    if trajectory is None:
+        return configs
+    read_trajectory(trajectory, _frame(scene))
+    return configs.model_copy(update={"simulate": replace(simulate, trajectory=trajectory)})
+
+
 def load_scene(clip_or_scene: Path) -> tuple[Path, Scene, BaseModel]:
     """Read, validate and resolve a scene file: (its path, the scene, the stage configs)."""
     path = scene_path(clip_or_scene)
     data = load_yaml(path)
     stage_data = data.pop("stages", None) or {}
-    data.setdefault("name", path.parent.name)
+    data.setdefault("name", plain_name(Path(os.path.abspath(path)).parent.name))
     scene = resolve_paths(path, validate_record(path, SCENE_ADAPTER, data))
     if scene.video_start_utc is not None and scene.video_start_utc.tzinfo is None:
         raise InputError(path, "field 'video_start_utc': needs a time zone, e.g. 2026-05-14T09:30:00Z")
+    check_vehicles(path, scene)
     if not isinstance(stage_data, dict):
         raise InputError(path, "field 'stages': expected a mapping of stage name to settings")
-    configs = validate_record(path, TypeAdapter(StageConfigs), stage_data)
+    configs = resolve_stage_paths(path, scene, validate_record(path, TypeAdapter(StageConfigs), stage_data))
     return path, scene, configs
 
 

@@ -41,10 +41,18 @@ LOCK_OWNER = ".lock.owner"
 
 
 # -- the lock -----------------------------------------------------------------------------------
+def _is_foreign_folder(root: Path) -> bool:
+    """A folder with files of its own but no run record: a user's folder, not a run's."""
+    names = {p.name for p in root.iterdir()} if root.is_dir() else set()
+    return bool(names - {LOCK, LOCK_OWNER}) and not names & {Run.MANIFEST, Run.SCENE}
+
+
 def _make_run_folder(root: Path) -> None:
     try:
         if root.exists() and not root.is_dir():
             raise InputError(root, "the run folder is a file; choose another --out")
+        if _is_foreign_folder(root):
+            raise InputError(root, "not a run folder (no run.json) and not empty; choose a new or empty --out")
         root.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(root, f"cannot create the run folder ({exc.strerror or exc})") from None

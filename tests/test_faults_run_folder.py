@@ -466,3 +466,11 @@ def test_command_line_mistakes_are_one_line(cli, args, fragment):
 def test_an_unknown_setting_of_a_stage_is_named(finished_run, cli):
     clip, out = finished_run
     assert_clean_failure(cli("--quiet", "stage", "ingest", out, "--set", "gps_margin=3"), "gps_margin", "unknown field")
+
+
+def test_a_folder_of_the_users_own_is_not_taken_as_a_run_folder(make_clip, cli, tmp_path):
+    out = tmp_path / "mine"
+    (out / "ingest").mkdir(parents=True)
+    (out / "ingest" / "notes.txt").write_text("my own notes")
+    assert_clean_failure(cli("--quiet", "run", make_clip(), "--out", out), "mine", "not a run folder")
+    assert (out / "ingest" / "notes.txt").read_text() == "my own notes"
