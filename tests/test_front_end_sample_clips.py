@@ -9,6 +9,8 @@ from stages.ground_truth import camera_truth, vehicle_truth
 from stages.sfm import pose_errors
 from stages.track import TrackConfig
 
+pytestmark = pytest.mark.slow  # the front end on every sample clip
+
 CLIPS = sample_clip_dirs()
 KNOWN_SFM_FAILURES: dict[str, str] = {}
 """Clips whose SfM is known to miss the accuracy bar, with the reason (a strict xfail)."""

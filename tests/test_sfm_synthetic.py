@@ -8,6 +8,8 @@ from sfm_synthetic import make_sfm_run
 from stages import sfm
 from stages.errors import InputError
 
+pytestmark = pytest.mark.slow  # COLMAP mappings of synthetic drives
+
 
 def run_sfm(run, **overrides):
     with run.writing("sfm"):
