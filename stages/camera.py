@@ -21,17 +21,22 @@ from __future__ import annotations
 
 import math
 from dataclasses import field
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field, NonNegativeInt, PositiveFloat
 from scipy.spatial.transform import Rotation
 
-from stages.config import stage_config
+from stages.config import FieldProblem, OpenAngle, stage_config
 
 DISTORTION_PARAMS = {"PINHOLE": 0, "SIMPLE_PINHOLE": 0, "SIMPLE_RADIAL": 1, "RADIAL": 2, "OPENCV": 4}
 
 # Columns are the OpenCV camera axes (x right, y down, z forward) in the vehicle frame
 # (x forward, y left, z up) for a camera looking straight ahead.
 VEHICLE_FROM_FORWARD_CAM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+
+ImageSize = Annotated[int, Field(gt=0, le=16384)]
+"""Pixels along one side of the image (16K is beyond any dashcam)."""
 
 
 @stage_config
@@ -51,32 +56,37 @@ class Mount:
 
 @stage_config
 class CameraSpec:
-    width: int
-    height: int
+    width: ImageSize
+    height: ImageSize
     model: str = "OPENCV"
-    fx: float | None = None
-    fy: float | None = None
+    fx: PositiveFloat | None = None
+    fy: PositiveFloat | None = None
     cx: float | None = None
+    """Principal point in pixels, OpenCV convention: inside the image, -0.5 .. width - 0.5."""
     cy: float | None = None
-    hfov_deg: float | None = None
+    hfov_deg: OpenAngle | None = None
     """Horizontal field of view, used to guess the focal length when fx is not given."""
     distortion: list[float] = field(default_factory=list)
     mount: Mount = field(default_factory=Mount)
     gps_antenna_m: tuple[float, float, float] | None = None
-    hood_mask_rows: int = 0
+    hood_mask_rows: NonNegativeInt = 0
 
     def __post_init__(self):
         if self.model not in DISTORTION_PARAMS:
-            raise ValueError(f"model '{self.model}' is not one of {sorted(DISTORTION_PARAMS)}")
-        if self.width <= 0 or self.height <= 0:
-            raise ValueError("width and height must be positive")
+            raise FieldProblem("model", f"'{self.model}' is not one of {sorted(DISTORTION_PARAMS)}")
         if len(self.distortion) not in (0, DISTORTION_PARAMS[self.model]):
-            raise ValueError(
-                f"distortion has {len(self.distortion)} values; model {self.model} takes "
-                f"{DISTORTION_PARAMS[self.model]}"
-            )
+            raise FieldProblem(
+                "distortion", f"distortion has {len(self.distortion)} values; model {self.model} takes "
+                f"{DISTORTION_PARAMS[self.model]}",
+            )  # fmt: skip
         if self.fx is None and self.hfov_deg is None:
-            raise ValueError("give either fx (calibrated) or hfov_deg (a field-of-view guess)")
+            raise FieldProblem("fx", "give either fx (calibrated) or hfov_deg (a field-of-view guess)")
+        # The image spans -0.5 .. size - 0.5 px: OpenCV puts the top-left pixel's centre at 0.
+        for name, value, size in (("cx", self.cx, self.width), ("cy", self.cy, self.height)):
+            if value is not None and not -0.5 <= value <= size - 0.5:
+                raise FieldProblem(name, f"{value:g} px lies outside the image (-0.5 .. {size - 0.5:g} px)")
+        if self.hood_mask_rows >= self.height:
+            raise FieldProblem("hood_mask_rows", f"{self.hood_mask_rows} rows hide the whole {self.height}-row image")
 
     @property
     def calibrated(self) -> bool:

@@ -7,7 +7,8 @@ out-of-order fix, a fix without a position): each is skipped or repaired and cou
 from __future__ import annotations
 
 import datetime as dt
-from dataclasses import dataclass, field, fields
+import re
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
 import gpxpy
@@ -16,6 +17,7 @@ import numpy as np
 import pynmea2
 
 from stages.artifacts import read_table
+from stages.config import ALTITUDE_RANGE_M
 from stages.errors import InputError
 
 KNOT_M_S = 1852.0 / 3600.0
@@ -31,11 +33,17 @@ class GpsFaults:
     unparsable: int = 0
     """Lines or records that could not be parsed: skipped."""
     no_fix: int = 0
-    """Records flagged as having no valid position (RMC status V, GGA quality 0): skipped."""
+    """Records flagged as having no valid position (RMC status V, GGA quality 0), or giving none: skipped."""
     duplicate_time: int = 0
     """Fixes with a timestamp already seen: the later one dropped."""
     out_of_order: int = 0
     """Fixes earlier than the fix before them in the file: re-sorted."""
+    out_of_range: int = 0
+    """Fixes with a latitude outside [-90, 90] or a longitude outside [-180, 180] degrees, and NMEA
+    sentences whose coordinate minutes reach 60: skipped."""
+    bad_values: int = 0
+    """Altitudes, HDOPs, speeds or courses given but unusable (not a number, infinite, altitude
+    outside ``ALTITUDE_RANGE_M``, HDOP <= 0, speed < 0): taken as unknown (NaN), the fix kept."""
 
 
 @dataclass
@@ -75,11 +83,40 @@ def _fixes_from_rows(rows: list[dict]) -> GpsFixes:
     return GpsFixes(*(np.array([r.get(n, np.nan) for r in rows], dtype=float) for n in names))
 
 
+def _valid_positions(fixes: GpsFixes, faults: GpsFaults) -> GpsFixes:
+    """Fixes with a position on the globe; a missing one is no fix, an impossible one out of range."""
+    missing = np.isnan(fixes.lat) | np.isnan(fixes.lon)
+    faults.no_fix += int(np.sum(missing))
+    on_globe = (np.abs(fixes.lat) <= 90) & (np.abs(fixes.lon) <= 180)
+    faults.out_of_range += int(np.sum(~missing & ~on_globe))
+    return fixes.take(np.flatnonzero(on_globe))
+
+
+def _unknown_unless(values: np.ndarray, usable: np.ndarray, faults: GpsFaults) -> np.ndarray:
+    """``values`` with those given but not ``usable`` made unknown (NaN), counted."""
+    bad = ~np.isnan(values) & ~usable
+    faults.bad_values += int(np.sum(bad))
+    return np.where(bad, np.nan, values)
+
+
+def _usable_values(fixes: GpsFixes, faults: GpsFaults) -> GpsFixes:
+    alt, hdop, speed, course = fixes.alt, fixes.hdop, fixes.speed, fixes.course
+    return replace(
+        fixes,
+        alt=_unknown_unless(alt, (alt >= ALTITUDE_RANGE_M[0]) & (alt <= ALTITUDE_RANGE_M[1]), faults),
+        hdop=_unknown_unless(hdop, np.isfinite(hdop) & (hdop > 0), faults),
+        speed=_unknown_unless(speed, np.isfinite(speed) & (speed >= 0), faults),
+        course=_unknown_unless(course, np.isfinite(course), faults),
+    )
+
+
 def _clean(path: Path, rows: list[dict], fmt: str, records: int, faults: GpsFaults) -> GpsLog:
-    """Sort fixes by time, drop duplicate timestamps, and require at least two fixes."""
-    if not rows:
+    """Keep fixes with a possible position, make unusable values unknown, sort fixes by time,
+    drop duplicate timestamps, and require at least two fixes."""
+    fixes = _valid_positions(_fixes_from_rows(rows), faults)
+    if not len(fixes):
         raise InputError(path, f"no valid GPS fix in {records} {fmt.upper()} record(s)")
-    fixes = _fixes_from_rows(rows)
+    fixes = _usable_values(fixes, faults)
     faults.out_of_order += int(np.sum(np.diff(fixes.utc_s) < 0))
     order = np.argsort(fixes.utc_s, kind="stable")
     fixes = fixes.take(order)
@@ -92,15 +129,72 @@ def _clean(path: Path, rows: list[dict], fmt: str, records: int, faults: GpsFaul
 
 
 # -- NMEA 0183 --------------------------------------------------------------------------------
+HALF_DAY_S = 12 * 3600.0
+
+
+def _seconds_of_day(time: dt.time) -> float:
+    return time.hour * 3600.0 + time.minute * 60.0 + time.second + time.microsecond / 1e6
+
+
 def _utc_s(date: dt.date, time: dt.time) -> float:
     return dt.datetime.combine(date, time.replace(tzinfo=None), tzinfo=dt.timezone.utc).timestamp()
 
 
-def _float_or_nan(value) -> float:
+class _Skip(Exception):
+    """A sentence to skip; ``counter`` is the :class:`GpsFaults` field that counts it."""
+
+    def __init__(self, counter: str):
+        self.counter = counter
+
+
+NMEA_DEGREES_MINUTES = re.compile(r"(\d+)(\d\d(?:\.\d*)?)")
+
+
+def _nmea_degrees(text: str | None, hemisphere: str | None, signs: str) -> float | None:
+    """Signed degrees from NMEA ``(d)ddmm.mmmm`` and its hemisphere (``signs``: positive, negative
+    letter); None when the sentence gives no position."""
+    if not text and not hemisphere:
+        return None
+    match = NMEA_DEGREES_MINUTES.fullmatch(text or "")
+    if not match or hemisphere not in tuple(signs):
+        raise _Skip("unparsable")
+    minutes = float(match[2])
+    if minutes >= 60:  # pynmea2 reads 4761.0 as 48.0167 degrees
+        raise _Skip("out_of_range")
+    degrees = int(match[1]) + minutes / 60
+    return degrees if hemisphere == signs[0] else -degrees
+
+
+def _number(value, faults: GpsFaults) -> float:
+    """A numeric field: NaN when empty; NaN and counted when it is not a number."""
+    if value is None or value == "":
+        return np.nan
     try:
         return float(value)
-    except (TypeError, ValueError):
+    except ValueError:
+        faults.bad_values += 1
         return np.nan
+
+
+def _sentence_fields(kind: str, msg, faults: GpsFaults) -> dict:
+    """What one RMC or GGA sentence says, checked (pynmea2 hands back the raw text of a field it
+    cannot convert, e.g. the date 320526); raises :class:`_Skip` for a sentence to skip."""
+    if not isinstance(msg.timestamp, dt.time):
+        raise _Skip("unparsable")
+    lat, lon = _nmea_degrees(msg.lat, msg.lat_dir, "NS"), _nmea_degrees(msg.lon, msg.lon_dir, "EW")
+    position = {} if lat is None or lon is None else {"lat": lat, "lon": lon}
+    if kind == "RMC":
+        if msg.datestamp is not None and not isinstance(msg.datestamp, dt.date):
+            raise _Skip("unparsable")
+        speed_m_s = _number(msg.spd_over_grnd, faults) * KNOT_M_S
+        return {**position, "date": msg.datestamp, "valid": msg.status == "A", "speed": speed_m_s,
+                "course": _number(msg.true_course, faults)}  # fmt: skip
+    if msg.gps_qual is not None and not isinstance(msg.gps_qual, int):
+        raise _Skip("unparsable")
+    quality = msg.gps_qual or 0
+    # GGA gives height above the geoid; ENU needs height above the ellipsoid.
+    alt = _number(msg.altitude, faults) + (_number(msg.geo_sep, faults) if msg.geo_sep else 0.0)
+    return {**position, "valid": quality > 0, "alt": alt, "hdop": _number(msg.horizontal_dil, faults), "fix": quality}
 
 
 def read_nmea(path: Path) -> GpsLog:
@@ -124,39 +218,27 @@ def read_nmea(path: Path) -> GpsLog:
         kind = type(msg).__name__
         if kind not in ("RMC", "GGA"):
             continue
-        if msg.timestamp is None:
-            faults.unparsable += 1
+        try:
+            said = _sentence_fields(kind, msg, faults)
+        except _Skip as skip:
+            setattr(faults, skip.counter, getattr(faults, skip.counter) + 1)
             continue
         epoch = epochs.setdefault(msg.timestamp, {"valid": True, "kinds": set(), "duplicated": False})
         if kind in epoch["kinds"]:  # the same epoch logged twice: keep the first
             epoch["duplicated"] = True
             continue
         epoch["kinds"].add(kind)
-        try:
-            _merge_sentence(epoch, kind, msg)
-        except (ValueError, TypeError):
-            faults.unparsable += 1
-            epoch["valid"] = False
+        _merge_sentence(epoch, kind, said)
     faults.duplicate_time += sum(e["duplicated"] for e in epochs.values())
     return _clean(path, _dated_fixes(path, epochs, faults), "nmea", records, faults)
 
 
-def _merge_sentence(epoch: dict, kind: str, msg) -> None:
-    if kind == "RMC":
-        epoch["date"] = msg.datestamp
-        epoch["valid"] &= msg.status == "A"
-        epoch.setdefault("lat", msg.latitude)
-        epoch.setdefault("lon", msg.longitude)
-        epoch["speed"] = _float_or_nan(msg.spd_over_grnd) * KNOT_M_S
-        epoch["course"] = _float_or_nan(msg.true_course)
-    else:
-        quality = int(msg.gps_qual or 0)
-        epoch["valid"] &= quality > 0
-        epoch["lat"], epoch["lon"] = msg.latitude, msg.longitude
-        # GGA gives height above the geoid; ENU needs height above the ellipsoid.
-        epoch["alt"] = _float_or_nan(msg.altitude) + (_float_or_nan(msg.geo_sep) if msg.geo_sep else 0.0)
-        epoch["hdop"] = _float_or_nan(msg.horizontal_dil)
-        epoch["fix"] = quality
+def _merge_sentence(epoch: dict, kind: str, said: dict) -> None:
+    """An epoch takes its date from RMC, and its position from GGA when both give one."""
+    epoch["valid"] &= said["valid"]
+    if kind == "RMC" and "lat" in epoch:  # the GGA came first
+        said = {k: v for k, v in said.items() if k not in ("lat", "lon")}
+    epoch.update({k: v for k, v in said.items() if k != "valid"})
 
 
 def _dated_fixes(path: Path, epochs: dict[dt.time, dict], faults: GpsFaults) -> list[dict]:
@@ -169,8 +251,8 @@ def _dated_fixes(path: Path, epochs: dict[dt.time, dict], faults: GpsFaults) -> 
     for time, epoch in epochs.items():
         if epoch.get("date"):
             date = epoch["date"]
-        elif previous is not None and time < previous:  # a GGA-only epoch just past midnight
-            date = date + dt.timedelta(days=1)
+        elif previous is not None and _seconds_of_day(previous) - _seconds_of_day(time) > HALF_DAY_S:
+            date = date + dt.timedelta(days=1)  # a GGA-only epoch just past midnight, not one out of order
         previous = time
         if not epoch["valid"] or "lat" not in epoch:
             faults.no_fix += 1
@@ -240,7 +322,7 @@ def read_gps_csv(path: Path) -> GpsLog:
         except ValueError:
             faults.unparsable += 1
             continue
-        if not (np.isfinite(row["lat"]) and np.isfinite(row["lon"])) or row.get("fix", 1.0) == 0:
+        if row.get("fix", 1.0) == 0:
             faults.no_fix += 1
             continue
         row.setdefault("fix", 1.0)

@@ -10,11 +10,11 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-from pydantic import TypeAdapter
+from pydantic import NonNegativeFloat, TypeAdapter
 
 from stages.artifacts import Run
 from stages.camera import CameraSpec, Mount
-from stages.config import load_yaml, stage_config, validate_record
+from stages.config import Fraction, load_yaml, stage_config, validate_record
 from stages.errors import InputError
 from stages.geodesy import EnuFrame
 from stages.gps import GpsFaults, GpsLog, read_gps
@@ -30,14 +30,21 @@ UNCALIBRATED_HFOV_DEG = 70.0
 class IngestConfig:
     gps_format: Literal["auto", "nmea", "gpx", "csv"] = "auto"
     """GPS log format; ``auto`` chooses by the file's suffix."""
-    gps_margin_s: float = 5.0
+    gps_margin_s: NonNegativeFloat = 5.0
     """Fixes up to this long before the first and after the last frame are kept, so smoothing
     has support at the clip's ends; fixes further out are dropped (counted)."""
+    max_missing_frame_share: Fraction = 0.05
+    """A video decoding fewer frames than its container declares is an error beyond this share
+    of them (a truncated or damaged file); below it the shortfall is a warning in stats.json."""
 
 
 @dataclass
 class IngestResult:
     frames: int
+    frames_declared: int
+    """Frames the container says it holds (0: it does not say)."""
+    frames_missing: int
+    """Declared frames that did not decode."""
     duration_s: float
     nominal_fps: float
     width: int
@@ -56,6 +63,20 @@ class IngestResult:
     """Video time of the GPS log's first fix."""
     origin_source: str
     camera_calibrated: bool
+    warnings: list[str]
+    """Input problems survived, one line each (e.g. frames missing from the video)."""
+
+
+def missing_frames(path: Path, video: VideoInfo, max_share: float) -> tuple[int, list[str]]:
+    """Declared frames that did not decode, and a warning about them; an error beyond ``max_share``."""
+    missing = max(video.frames_declared - len(video.t_s), 0)
+    if not missing:
+        return 0, []
+    shortfall = f"{len(video.t_s)} of the {video.frames_declared} frames its container declares decode"
+    if missing > max_share * video.frames_declared:
+        limit = f"ingest.max_missing_frame_share = {max_share:g}"
+        raise InputError(path, f"only {shortfall} (truncated or damaged?); more missing than {limit}")
+    return missing, [f"{path.name}: only {shortfall}"]
 
 
 def load_camera(path: Path | None, video: VideoInfo | None) -> CameraSpec | None:
@@ -131,6 +152,7 @@ def run(run: Run, cfg: IngestConfig) -> IngestResult:
     if scene.gps is None:
         raise InputError(run.root / Run.SCENE, "the scene gives no 'gps' file")
     video = read_video_info(scene.video, lambda it, n: run.progress(it, n, "ingest: frames")) if scene.video else None
+    frames_missing, warnings = missing_frames(scene.video, video, cfg.max_missing_frame_share) if video else (0, [])
     camera = load_camera(scene.camera, video)
     log = read_gps(scene.gps, cfg.gps_format)
     t_all, time_sync = gps_video_times(log, scene)
@@ -156,6 +178,8 @@ def run(run: Run, cfg: IngestConfig) -> IngestResult:
     run.write_json(STAGE, "camera.json", camera_record(camera))
     return IngestResult(
         frames=len(frames_t),
+        frames_declared=video.frames_declared if video else 0,
+        frames_missing=frames_missing,
         duration_s=float(frames_t[-1]) if video else 0.0,
         nominal_fps=video.nominal_fps if video else 0.0,
         width=camera.width if camera else 0,
@@ -170,4 +194,5 @@ def run(run: Run, cfg: IngestConfig) -> IngestResult:
         gps_start_t_s=float(t_all[0]),
         origin_source="scene" if scene.origin else "first_fix",
         camera_calibrated=bool(camera and camera.calibrated),
+        warnings=warnings,
     )

@@ -14,13 +14,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Annotated
 
 import cv2
 import numpy as np
+from pydantic import Field, NonNegativeInt, PositiveFloat, PositiveInt
 from scipy.spatial import cKDTree
 
 from stages.artifacts import Run
-from stages.config import stage_config
+from stages.config import Fraction, stage_config
 from stages.errors import InputError
 from stages.video import iter_frames
 
@@ -29,30 +31,32 @@ STAGE = "track"
 
 @stage_config
 class TrackConfig:
-    max_features: int = 1000
+    max_features: PositiveInt = 1000
     """Corners tracked per frame; re-seeding tops the count up to this."""
-    grid_cols: int = 8
-    grid_rows: int = 6
+    grid_cols: PositiveInt = 8
+    grid_rows: PositiveInt = 6
     """Re-seeding grid: each cell gets an equal share of ``max_features``, scaled by its tracks' survival."""
-    survival_memory_frames: float = 10.0
-    """Time constant of each grid cell's running track-survival rate (see ``KltTracker._reseed``)."""
-    reseed_below: float = 0.9
+    survival_memory_frames: Annotated[float, Field(ge=1)] = 10.0
+    """Time constant of each grid cell's running track-survival rate (see ``KltTracker._reseed``);
+    at least a frame, as each frame blends in its inverse."""
+    reseed_below: Fraction = 0.9
     """Re-seed when fewer than this fraction of ``max_features`` survive."""
-    min_distance_px: float = 5.0
+    min_distance_px: PositiveFloat = 5.0
     """Closest distance between two corners (8 px left the budget unfilled on low-texture rural scenes)."""
-    quality_level: float = 0.001
+    quality_level: Annotated[float, Field(gt=0, le=1)] = 0.001
     """Shi-Tomasi corner quality relative to the best corner of the frame; low, because one
     high-contrast lane marking otherwise vetoes the weak asphalt, foliage and hill texture."""
-    window_px: int = 11
-    """LK window; a small one follows the deforming patches of near road better than 21 px."""
-    pyramid_levels: int = 3
-    fb_threshold_px: float = 1.0
+    window_px: Annotated[int, Field(ge=3)] = 11
+    """LK window; a small one follows the deforming patches of near road better than 21 px
+    (OpenCV needs at least 3 px; it need not be odd)."""
+    pyramid_levels: NonNegativeInt = 3
+    fb_threshold_px: PositiveFloat = 1.0
     """Largest forward-backward error of a kept track."""
-    min_features: int = 50
+    min_features: NonNegativeInt = 50
     """Fewer trackable corners per frame on average than this is an error (dark/textureless)."""
-    hood_still_px: float = 0.25
+    hood_still_px: PositiveFloat = 0.25
     """A feature moving less than this while the scene moves by ``hood_scene_px`` is on the hood."""
-    hood_scene_px: float = 2.0
+    hood_scene_px: PositiveFloat = 2.0
 
 
 @dataclass

@@ -62,9 +62,42 @@ def from_positions(t_s, x, y, z=None, yaw=None, speed=None) -> Trajectory:
     )
 
 
-def _optional(table, name):
+MAX_DISTANCE_M = 1e6
+"""Positions further than this from the ENU origin are no drive in the scene (wrong units or frame)."""
+MAX_HEIGHT_M = 1e4
+LIMITS = {"x": MAX_DISTANCE_M, "y": MAX_DISTANCE_M, "z": MAX_HEIGHT_M}
+"""Largest magnitude of a coordinate; the other columns need only be finite."""
+
+
+def _check_values(path: Path, what: str, values: np.ndarray, limit: float, where) -> None:
+    """Values of one column (``what``) finite and, for coordinates, within ``limit`` of the origin."""
+    bad = np.flatnonzero(np.isinf(values) | (np.abs(values) > limit))
+    if len(bad):
+        bound = f"; positions must lie within {limit:g} m of the origin" if np.isfinite(limit) else ""
+        raise InputError(path, f"{what} is {values[bad[0]]:g} at {where(bad[0])}{bound}")
+
+
+def _optional(path: Path, table, name: str) -> np.ndarray | None:
+    """An optional column, or None where it is absent or has empty cells (then derived)."""
     col = table.get(name)
-    return None if col is None or np.isnan(col).any() else col
+    if col is None:
+        return None
+    if col.dtype.kind != "f":
+        raise InputError(path, f"column '{name}' has non-numeric values")
+    return None if np.isnan(col).any() else col
+
+
+def _from_gpx(path: Path, frame: EnuFrame | None) -> Trajectory:
+    from stages.gps import read_gpx
+
+    fixes = read_gpx(path).fixes
+    # A track without <ele> lies at the frame's height, as ingest puts such GPS fixes.
+    frame = frame or EnuFrame(fixes.lat[0], fixes.lon[0], float(np.nan_to_num(fixes.alt[0])))
+    alt = np.where(np.isnan(fixes.alt), frame.alt, fixes.alt)
+    e, n, u = frame.to_enu(fixes.lat, fixes.lon, alt)
+    for name, values in (("x", e), ("y", n), ("z", u)):
+        _check_values(path, f"ENU {name}", values, LIMITS[name], lambda i: f"track point {i + 1}")
+    return from_positions(fixes.utc_s - fixes.utc_s[0], e, n, u)
 
 
 def read_trajectory(path: Path, frame: EnuFrame | None = None) -> Trajectory:
@@ -73,13 +106,7 @@ def read_trajectory(path: Path, frame: EnuFrame | None = None) -> Trajectory:
     if not path.exists():
         raise InputError(path, "no such file")
     if path.suffix.lower() == ".gpx":
-        from stages.gps import read_gpx
-
-        fixes = read_gpx(path).fixes
-        frame = frame or EnuFrame(fixes.lat[0], fixes.lon[0], fixes.alt[0])
-        e, n, u = frame.to_enu(fixes.lat, fixes.lon, fixes.alt)
-        t = fixes.utc_s - fixes.utc_s[0]
-        return from_positions(t, e, n, u)
+        return _from_gpx(path, frame)
     try:
         table = read_table(path)
     except (ValueError, UnicodeDecodeError) as exc:
@@ -92,8 +119,9 @@ def read_trajectory(path: Path, frame: EnuFrame | None = None) -> Trajectory:
             raise InputError(path, f"column '{name}' has non-numeric or empty values")
     if len(table["t_s"]) < 2:
         raise InputError(path, "fewer than two samples")
+    optional = {name: _optional(path, table, name) for name in ("z", "yaw", "speed")}
+    for name in ("t_s", "x", "y", *(n for n, col in optional.items() if col is not None)):
+        _check_values(path, f"column '{name}'", table[name], LIMITS.get(name, np.inf), lambda i: f"data row {i + 1}")
     if np.any(np.diff(table["t_s"]) <= 0):
         raise InputError(path, "t_s is not strictly increasing")
-    return from_positions(
-        table["t_s"], table["x"], table["y"], _optional(table, "z"), _optional(table, "yaw"), _optional(table, "speed")
-    )
+    return from_positions(table["t_s"], table["x"], table["y"], **optional)

@@ -17,7 +17,9 @@ class VideoInfo:
     height: int
     nominal_fps: float
     t_s: np.ndarray
-    """Presentation time of every frame from the container, seconds from the first frame."""
+    """Presentation time of every decoded frame from the container, seconds from the first frame."""
+    frames_declared: int
+    """Frames the container's header declares (0 when it does not say); more than decode is damage."""
 
 
 def open_video(path: Path) -> cv2.VideoCapture:
@@ -53,7 +55,7 @@ def read_video_info(path: Path, progress: Callable[[Iterable, int], Iterable] = 
         if fps <= 0:
             raise InputError(path, "video has neither increasing frame timestamps nor a frame rate")
         t_s = np.arange(len(t_s)) / fps
-    return VideoInfo(width, height, fps, t_s - t_s[0])
+    return VideoInfo(width, height, fps, t_s - t_s[0], max(expected, 0))
 
 
 def iter_frames(path: Path, gray: bool = False) -> Iterator[np.ndarray]:

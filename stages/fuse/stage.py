@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from typing import Annotated
 
 import numpy as np
+from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt
 
 from stages import geometry
 from stages.artifacts import Run
-from stages.config import stage_config
+from stages.config import AcuteAngle, FieldProblem, Fraction, stage_config
 from stages.errors import InputError
 from stages.fuse import drift, graph, interpolate, scale, slip, standstill, timesync
 from stages.fuse.export import write_maps
@@ -29,78 +31,92 @@ KEY_GAP_FACTOR = 3.0
 """SfM keyframe intervals longer than this many times the median are bridged like gaps."""
 VERTICAL_UERE_RATIO = 2.0
 """Initial vertical/horizontal GPS sigma ratio (re-estimated from the residuals)."""
+OFFSET_GRID_POINTS = (5, 100_000)
+"""Fewest offsets the time-sync grid needs for its parabolic refinement; most it may hold in memory."""
 
 
 @stage_config
 class FuseConfig:
-    gps_uere_m: float = 2.0
+    gps_uere_m: PositiveFloat = 2.0
     """Initial per-axis horizontal GPS sigma at HDOP 1; re-estimated from the residuals."""
-    huber_k: float = 1.345
+    huber_k: PositiveFloat = 1.345
     """Huber threshold in sigmas for GPS factors (95% efficiency on Gaussian noise)."""
-    outlier_gate_sigma: float = 3.72
+    outlier_gate_sigma: PositiveFloat = 3.72
     """A fix whose HDOP-normalised horizontal residual exceeds this is rejected (chi2, 2 dof, 99.9%)."""
-    sfm_rotation_sigma_rad: float = 0.002
+    sfm_rotation_sigma_rad: PositiveFloat = 0.002
     """Sigma of SfM relative rotation between consecutive keyframes (bundle-adjusted, ~0.1 deg)."""
-    sfm_scale_sigma: float = 0.05
+    sfm_scale_sigma: PositiveFloat = 0.05
     """Relative sigma of SfM step lengths where no road plane measures the local scale."""
-    sfm_floor_sigma_m: float = 0.005
+    sfm_floor_sigma_m: PositiveFloat = 0.005
     """Smallest translation sigma of an SfM keyframe step (triangulation noise floor)."""
-    sim3_max_rms_sigma: float = 2.0
+    sim3_max_rms_sigma: PositiveFloat = 2.0
     """A model whose Sim3 fit leaves a horizontal RMS above this many GPS sigmas is not used
     (a flipped or twisted reconstruction; a good one leaves about one sigma)."""
-    min_sfm_coverage: float = 0.3
+    min_sfm_coverage: Fraction = 0.3
     """Below this fraction of the clip covered by SfM models, fuse runs GPS-only."""
-    scale_window_s: float = 2.0
+    scale_window_s: PositiveFloat = 2.0
     """Median window of the road-plane local scale: longer than plane-fit noise, shorter than drift."""
-    road_depression_deg: tuple[float, float] = (6.0, 40.0)
+    road_depression_deg: tuple[AcuteAngle, AcuteAngle] = (6.0, 40.0)
     """Road points lie this far below the vehicle's horizon as seen from the camera."""
-    road_lateral_ratio: float = 0.5
+    road_lateral_ratio: PositiveFloat = 0.5
     """... and within this lateral/forward ratio (a lane-wide cone ahead)."""
-    road_min_points: int = 15
-    """Fewest points for a road-plane fit at a keyframe."""
-    road_max_tilt_deg: float = 10.0
+    road_min_points: Annotated[int, Field(ge=3)] = 15
+    """Fewest points for a road-plane fit at a keyframe (a plane needs three)."""
+    road_max_tilt_deg: AcuteAngle = 10.0
     """A fitted plane tilted more than this from the vehicle's up is not the road."""
-    lateral_m_rt_s: float = 0.02
+    lateral_m_rt_s: PositiveFloat = 0.02
     """Non-holonomic prior: lateral slip of the rear-axle point, random walk per sqrt(s)."""
-    vertical_m_rt_s: float = 0.02
+    vertical_m_rt_s: PositiveFloat = 0.02
     """Planar prior: vertical motion in the vehicle frame, per sqrt(s)."""
-    tilt_rad_rt_s: float = 0.01
+    tilt_rad_rt_s: PositiveFloat = 0.01
     """Roll/pitch change per sqrt(s) (suspension motion)."""
-    yaw_rad_rt_s: float = 0.1
+    yaw_rad_rt_s: PositiveFloat = 0.1
     """Yaw change per sqrt(s) of the motion prior where SfM does not cover a step; GPS course and
     positions shape the turns. 0.5 let 1 Hz GPS noise into the heading (curvy_road GPS-only: RPE
     0.54 m, yaw 2.0 deg, a path the simulated car could not follow); 0.1: 0.33 m, 1.4 deg."""
-    max_yaw_rate_rad_s: float = 1.0
+    max_yaw_rate_rad_s: PositiveFloat = 1.0
     """Yaw change per step of the motion prior is at most this rate x dt (road cars turn < 1 rad/s)."""
-    abs_tilt_rad: float = 0.05
+    abs_tilt_rad: PositiveFloat = 0.05
     """Absolute roll/pitch prior about level (road grades up to ~5%)."""
-    course_floor_deg: float = 0.2
+    course_floor_deg: PositiveFloat = 0.2
     """Smallest sigma of a GPS course heading, whatever the measured course noise."""
-    standstill_floor_m_s: float = 0.1
+    standstill_floor_m_s: PositiveFloat = 0.1
     """Standstill speed threshold never goes below this, whatever the measured speed noise."""
-    standstill_min_s: float = 0.5
+    standstill_min_s: NonNegativeFloat = 0.5
     """Shorter still spans get no zero-motion factors (a car does not stop for a blink)."""
-    standstill_margin_s: float = 0.3
+    standstill_margin_s: NonNegativeFloat = 0.3
     """Still spans are shrunk by this at both ends: a car creeping off at < 0.3 m/s looks still to Doppler."""
-    max_time_offset_s: float = 5.0
+    max_time_offset_s: PositiveFloat = 5.0
     """Time sync searches GPS clock offsets within +- this (ingest's GPS margin)."""
-    time_step_s: float = 0.01
+    time_step_s: PositiveFloat = 0.01
     """Grid step of the time-offset search before parabolic refinement."""
-    max_rounds: int = 4
+    max_rounds: PositiveInt = 4
     """Most LM + outlier-rejection rounds."""
-    max_road_scale_spread: float = 0.5
+    max_road_scale_spread: PositiveFloat = 0.5
     """(max - min) / median of a model's road-plane scale beyond which the plane fits are taken as
     wrong (measured: SfM's own scale drift 8-37% on the sample clips; wrong fits on real SfM points
     of intersection spread 238%)."""
-    max_slip_scatter_deg: float = 2.0
+    max_slip_scatter_deg: PositiveFloat = 2.0
     """A model whose apparent slip (slip.py) scatters by more than this is not used: the heading of a
     rolling car leads its path by a steady angle (measured scatter 0.09-0.33 deg with real SfM on
     five clips, 0.11-0.16 with synthetic), while a model bent at 1-1.5 deg/s scatters by 4.8-7.1 deg."""
-    max_uere_ratio: float = 3.0
+    max_uere_ratio: PositiveFloat = 3.0
     """SfM is rejected when it makes the GPS look this many times noisier than GPS alone does
     (measured: 0.9-1.5x with sound synthetic SfM on the three sample clips; 4.7x with curvy_road's
     broken real model, 5.4x with a model turning away at 1.5 deg/s; GPS alone fits its fixes more
     closely than the truth does, so sound SfM often shows > 1x)."""
+
+    def __post_init__(self):
+        low, high = self.road_depression_deg
+        if low >= high:
+            raise FieldProblem("road_depression_deg", f"the lower bound {low:g} deg is not below the upper, {high:g}")
+        grid = 2 * self.max_time_offset_s / self.time_step_s
+        if not OFFSET_GRID_POINTS[0] <= grid <= OFFSET_GRID_POINTS[1]:
+            raise FieldProblem(
+                "time_step_s", f"{self.time_step_s:g} s divides the +-{self.max_time_offset_s:g} s time-offset search "
+                f"(max_time_offset_s) into {grid:.0f} steps; it needs {OFFSET_GRID_POINTS[0]} to "
+                f"{OFFSET_GRID_POINTS[1]}",
+            )  # fmt: skip
 
 
 @dataclass

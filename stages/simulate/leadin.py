@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
 from stages.trajectory import Trajectory
@@ -25,11 +26,11 @@ MIN_RAMP_M = 2.0
 class LeadIn:
     """How the car gets onto the input's start."""
 
-    accel_m_s2: float = 1.5
+    accel_m_s2: PositiveFloat = 1.5
     """Constant acceleration from the initial speed to the input's start speed."""
-    settle_s: float = 1.0
+    settle_s: NonNegativeFloat = 1.0
     """Time at the initial speed before accelerating."""
-    initial_speed_m_s: float = 0.0
+    initial_speed_m_s: NonNegativeFloat = 0.0
     """Speed the car starts with; clipped to the input's start speed."""
 
 
@@ -42,16 +43,27 @@ def start_curvature_1_m(traj: Trajectory) -> float:
     return float(yaw_rate / traj.speed[0])
 
 
+def _speeds(traj: Trajectory, cfg: LeadIn) -> tuple[float, float]:
+    """Speed at the input's start and the lead-in's initial speed (never above it)."""
+    v1 = float(max(traj.speed[0], 0.0))
+    return v1, min(cfg.initial_speed_m_s, v1)
+
+
+def lead_in_duration_s(traj: Trajectory, cfg: LeadIn) -> float:
+    """How long the lead-in onto ``traj`` lasts (before rounding to whole control steps)."""
+    v1, v0 = _speeds(traj, cfg)
+    return (v1 - v0) / cfg.accel_m_s2 + cfg.settle_s
+
+
 def lead_in(traj: Trajectory, cfg: LeadIn, dt_s: float) -> Trajectory:
     """The lead-in samples every ``dt_s`` up to (not including) the input's first sample.
 
     Its duration is a whole number of ``dt_s`` so a clock started at its beginning hits the input's
     first time exactly.
     """
-    v1 = float(max(traj.speed[0], 0.0))
-    v0 = min(cfg.initial_speed_m_s, v1)
+    v1, v0 = _speeds(traj, cfg)
     accel_s = (v1 - v0) / cfg.accel_m_s2
-    steps = math.ceil((accel_s + cfg.settle_s) / dt_s - 1e-9)
+    steps = math.ceil(lead_in_duration_s(traj, cfg) / dt_s - 1e-9)
     settle_s = steps * dt_s - accel_s
     tau = dt_s * np.arange(steps, 0, -1)  # time before the join
     in_accel = tau <= accel_s

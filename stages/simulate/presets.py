@@ -6,40 +6,66 @@ ground truth and simulation outputs all give that point. The body spans ``-rear_
 """
 from __future__ import annotations
 
-from dataclasses import fields, replace
+from dataclasses import asdict
+from pathlib import Path
+from typing import Annotated
 
-from stages.config import stage_config
+from pydantic import Field, NonNegativeFloat, PositiveFloat, TypeAdapter
+
+from stages.config import FieldProblem, stage_config, validate_record
 from stages.errors import InputError
 
 
 @stage_config
 class VehiclePreset:
     name: str
-    length_m: float
-    width_m: float
-    height_m: float
-    wheelbase_m: float
-    track_m: float
-    rear_overhang_m: float
-    wheel_radius_m: float
-    mass_kg: float
-    com_height_m: float
-    max_steer_rad: float
-    """Road-wheel angle limit of the inner front wheel."""
-    max_steer_rate_rad_s: float
-    max_drive_torque_nm: float
+    length_m: PositiveFloat
+    width_m: PositiveFloat
+    height_m: PositiveFloat
+    wheelbase_m: PositiveFloat
+    track_m: PositiveFloat
+    rear_overhang_m: PositiveFloat
+    wheel_radius_m: PositiveFloat
+    mass_kg: PositiveFloat
+    com_height_m: PositiveFloat
+    max_steer_rad: Annotated[float, Field(gt=0, lt=1.57)]
+    """Road-wheel angle limit of the inner front wheel (below 90 degrees)."""
+    max_steer_rate_rad_s: PositiveFloat
+    max_drive_torque_nm: PositiveFloat
     """Per driven (front) wheel."""
-    max_brake_torque_nm: float
+    max_brake_torque_nm: PositiveFloat
     """Per front wheel; the brakes act on the front wheels only, as the drive does (paper sec. 3)."""
-    tyre_friction: float
-    wheel_mass_kg: float = 20.0
+    tyre_friction: PositiveFloat
+    wheel_mass_kg: PositiveFloat = 20.0
     """Unsprung mass per corner (wheel, tyre, upright); part of ``mass_kg``."""
-    suspension_frequency_hz: float = 1.5
+    suspension_frequency_hz: PositiveFloat = 1.5
     """Natural frequency of the sprung mass on one corner's spring (1-2 Hz for road cars)."""
-    suspension_damping_ratio: float = 0.4
+    suspension_damping_ratio: PositiveFloat = 0.4
     """Damping ratio of one corner's suspension damper."""
-    rolling_resistance: float = 0.012
+    rolling_resistance: NonNegativeFloat = 0.012
     """Rolling resistance coefficient (force / weight); makes a car with no torque coast to a stop."""
+
+    def __post_init__(self):
+        # What the vehicle model needs to be a body at all: axles inside the body, wheels under it.
+        if self.wheelbase_m + self.rear_overhang_m >= self.length_m:
+            raise FieldProblem(
+                "wheelbase_m", f"wheelbase_m + rear_overhang_m ({self.wheelbase_m + self.rear_overhang_m:g} m) "
+                f"must be shorter than length_m ({self.length_m:g} m)",
+            )  # fmt: skip
+        if self.track_m >= self.width_m:
+            raise FieldProblem("track_m", f"{self.track_m:g} m is not narrower than width_m ({self.width_m:g} m)")
+        if 2 * self.wheel_radius_m >= self.height_m:
+            fit = f"wheels of {self.wheel_radius_m:g} m radius do not fit under height_m ({self.height_m:g} m)"
+            raise FieldProblem("wheel_radius_m", fit)
+        if self.com_height_m >= self.height_m:
+            raise FieldProblem("com_height_m", f"{self.com_height_m:g} m is not below height_m ({self.height_m:g} m)")
+        from stages.simulate.vehicle import sprung_mass_kg  # the model's parts; vehicle.py imports this module
+
+        if sprung_mass_kg(self) <= 0:
+            parts_kg = self.mass_kg - sprung_mass_kg(self)
+            raise FieldProblem(
+                "mass_kg", f"{self.mass_kg:g} kg is no more than the wheels, uprights and bumper ({parts_kg:g} kg)"
+            )
 
     @property
     def front_overhang_m(self) -> float:
@@ -61,12 +87,18 @@ PRESETS: dict[str, VehiclePreset] = {
 }
 
 
-def vehicle_preset(name: str, overrides: dict[str, float] | None = None) -> VehiclePreset:
-    """A preset by name with a scene's overrides applied; unknown names or fields are input errors."""
+PRESET_ADAPTER = TypeAdapter(VehiclePreset)
+
+
+def vehicle_preset(
+    name: str, overrides: dict[str, float] | None = None, source: Path | None = None, where: str = ""
+) -> VehiclePreset:
+    """A preset by name with a scene's overrides applied. An unknown name, an unknown field or a
+    value out of range is an input error naming ``source`` and the field under ``where`` (e.g. ``ego``)."""
+    prefix = f"{where}." if where else ""
     if name not in PRESETS:
-        raise InputError(None, f"unknown vehicle preset '{name}' (known: {', '.join(PRESETS)})")
-    known = {f.name for f in fields(VehiclePreset)} - {"name"}
-    unknown = set(overrides or {}) - known
-    if unknown:
-        raise InputError(None, f"unknown vehicle preset field(s) {sorted(unknown)} (known: {sorted(known)})")
-    return replace(PRESETS[name], **(overrides or {}))
+        known = ", ".join(PRESETS)
+        raise InputError(source, f"field '{prefix}preset': unknown vehicle preset '{name}' (known: {known})")
+    if "name" in (overrides or {}):
+        raise InputError(source, f"field '{prefix}overrides.name': the preset's name cannot be overridden")
+    return validate_record(source, PRESET_ADAPTER, {**asdict(PRESETS[name]), **(overrides or {})}, f"{prefix}overrides")

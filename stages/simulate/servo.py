@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
 from stages.simulate.actuation import (
@@ -54,19 +55,19 @@ from stages.simulate.vehicle import VehicleState
 class ServoGains:
     """Gains of the PD servo (per unit mass, so one set serves every preset)."""
 
-    position_gain_1_s2: float = 25.0
+    position_gain_1_s2: PositiveFloat = 25.0
     """k / m of eq. 1: force per kg per metre of along-track error."""
-    damping_gain_1_s: float = 7.5
+    damping_gain_1_s: NonNegativeFloat = 7.5
     """Force per kg per m/s of speed error, on top of k * lookahead."""
-    timing_gain_1_s3: float = 20.0
-    """Force per kg per metre-second of integrated along-track error."""
-    timing_limit_m_s: float = 0.5
+    timing_gain_1_s3: NonNegativeFloat = 20.0
+    """Force per kg per metre-second of integrated along-track error (0: no integral term)."""
+    timing_limit_m_s: NonNegativeFloat = 0.5
     """The integrated along-track error is clamped to +-this (anti-wind-up)."""
-    min_lookahead_m: float = 1.0
+    min_lookahead_m: PositiveFloat = 1.0
     """The steering target is at least this far ahead along the front-axle path."""
-    cross_track_gain_rad_m_s: float = 0.5
-    """Steering per metre-second of the reference point's integrated cross-track error."""
-    cross_track_limit_m_s: float = 0.1
+    cross_track_gain_rad_m_s: NonNegativeFloat = 0.5
+    """Steering per metre-second of the reference point's integrated cross-track error (0: none)."""
+    cross_track_limit_m_s: NonNegativeFloat = 0.1
     """The integrated cross-track error is clamped to +-this (anti-wind-up)."""
 
 

@@ -11,15 +11,16 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
 
 import numpy as np
+from pydantic import Field, PositiveFloat, PositiveInt
 
 from stages.artifacts import Run, atomic_path
-from stages.config import stage_config
+from stages.config import FieldProblem, stage_config
 from stages.errors import InputError
 from stages.geodesy import EnuFrame
-from stages.simulate.leadin import LeadIn
+from stages.simulate.leadin import LeadIn, lead_in_duration_s
 from stages.simulate.presets import VehiclePreset, vehicle_preset
 from stages.simulate.servo import ServoGains
 from stages.simulate.stanley import StanleyGains
@@ -41,14 +42,15 @@ class SimulateConfig:
 
     controller: Literal["pd_servo", "stanley"] = "pd_servo"
     """The PD servo of the paper, or the Stanley baseline."""
-    lookahead_s: float = DEFAULT_LOOKAHEAD_S
+    lookahead_s: PositiveFloat = DEFAULT_LOOKAHEAD_S
     """How far ahead the servo's target lies (0.1 s tracked best of 1/30-0.5 s on five drives)."""
-    lookahead_frames: int | None = None
+    lookahead_frames: PositiveInt | None = None
     """The look-ahead in input samples instead (the paper: three frames); overrides lookahead_s."""
-    timestep_s: float = DEFAULT_TIMESTEP_S
-    """Physics step; above ~5 ms tyres sink several millimetres into the ground."""
-    control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ
-    """How often the controller acts."""
+    timestep_s: Annotated[float, Field(gt=0, le=0.05)] = DEFAULT_TIMESTEP_S
+    """Physics step; above ~5 ms tyres sink several millimetres into the ground. At most 50 ms,
+    which at 20 m/s is already a metre per step."""
+    control_rate_hz: PositiveFloat = DEFAULT_CONTROL_RATE_HZ
+    """How often the controller acts; at most once per physics step."""
     trajectory: Path | None = None
     """A trajectory file to drive instead of fuse/trajectory.csv (CSV or GPX)."""
     lead_in: LeadIn = field(default_factory=LeadIn)
@@ -57,6 +59,16 @@ class SimulateConfig:
     """Gains of the PD servo."""
     stanley: StanleyGains = field(default_factory=StanleyGains)
     """Gains of the Stanley baseline."""
+    max_duration_s: PositiveFloat = 600.0
+    """Longest simulated time (lead-in and input); a longer input is refused before the
+    simulation starts (a t_s in milliseconds makes a drive a thousand times too long)."""
+    max_samples: PositiveInt = 1_000_000
+    """Most samples an input trajectory may have."""
+
+    def __post_init__(self):
+        if self.control_rate_hz * self.timestep_s > 1:
+            rate = f"{self.control_rate_hz:g} Hz is faster than the physics steps ({1 / self.timestep_s:g} Hz)"
+            raise FieldProblem("control_rate_hz", rate)
 
 
 @dataclass
@@ -99,18 +111,31 @@ def _input_trajectory(run: Run, cfg: SimulateConfig) -> tuple[Trajectory, Path]:
     return read_trajectory(cfg.trajectory, frame), Path(cfg.trajectory)
 
 
+def check_size(traj: Trajectory, source: Path, cfg: SimulateConfig) -> None:
+    """Refuse an input longer than the bounds before the simulation allocates and runs for it."""
+    if len(traj) > cfg.max_samples:
+        raise InputError(
+            source, f"{len(traj)} samples, more than simulate.max_samples = {cfg.max_samples}; raise it to simulate it"
+        )
+    input_s, lead_s = float(traj.t_s[-1] - traj.t_s[0]), lead_in_duration_s(traj, cfg.lead_in)
+    if input_s + lead_s > cfg.max_duration_s:
+        raise InputError(
+            source,
+            f"t_s spans {input_s:g} s (plus a {lead_s:.3g} s lead-in), more than simulate.max_duration_s = "
+            f"{cfg.max_duration_s:g} s; is t_s in seconds? Raise max_duration_s to simulate it",
+        )
+
+
 def _ego(run: Run) -> tuple[str, VehiclePreset]:
     if not (run.root / Run.SCENE).exists():
         return "ego", vehicle_preset("sedan")
     spec = run.scene().ego
-    return spec.name, vehicle_preset(spec.preset, spec.overrides)
+    return spec.name, vehicle_preset(spec.preset, spec.overrides, run.root / Run.SCENE, "ego")
 
 
 def lookahead_seconds(cfg: SimulateConfig, traj: Trajectory) -> float:
     if cfg.lookahead_frames is None:
         return cfg.lookahead_s
-    if cfg.lookahead_frames < 1:
-        raise InputError(None, f"simulate: lookahead_frames must be >= 1, got {cfg.lookahead_frames}")
     return cfg.lookahead_frames * float(np.median(np.diff(traj.t_s)))
 
 
@@ -124,6 +149,7 @@ def trajectories_table(vehicle: str, out: SimulationOutput) -> dict[str, np.ndar
 
 def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
     traj, source = _input_trajectory(run, cfg)
+    check_size(traj, source, cfg)
     vehicle, preset = _ego(run)
     lookahead_s = lookahead_seconds(cfg, traj)
     out = simulate_vehicle(

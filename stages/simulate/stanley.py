@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
 from stages.simulate.actuation import Actuation, Command, along_track_error_m, feedforward_force_n, standstill
@@ -27,13 +28,13 @@ from stages.simulate.vehicle import VehicleState
 class StanleyGains:
     """Gains of the Stanley baseline (speed-loop gains per unit mass)."""
 
-    cross_track_gain: float = 8.0
+    cross_track_gain: PositiveFloat = 8.0
     """k: 1/s, how fast the front axle closes its cross-track error."""
-    soft_speed_m_s: float = 1.0
+    soft_speed_m_s: PositiveFloat = 1.0
     """Keeps the cross-track term finite at a standstill."""
-    speed_gain_1_s: float = 10.0
+    speed_gain_1_s: PositiveFloat = 10.0
     """Force per kg per m/s of speed error."""
-    integral_gain_1_s2: float = 25.0
+    integral_gain_1_s2: NonNegativeFloat = 25.0
     """Force per kg per metre of along-track error (the speed error's integral)."""
 
 
