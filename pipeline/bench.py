@@ -19,11 +19,11 @@ from pipeline.registry import BY_NAME
 from pipeline.runner import prepare_run, run_stage
 from stages.artifacts import Run, write_json
 from stages.errors import InputError
-from stages.fuse import bench as fuse_bench
+from pipeline.evaluation import fuse as fuse_bench
 from stages.gps import read_gps
-from stages.ground_truth import camera_truth, vehicle_truth
-from stages.sfm import pose_errors
-from stages.simulate import bench as simulate_bench
+from pipeline.evaluation import simulate as simulate_bench
+from pipeline.evaluation.ground_truth import camera_truth, vehicle_truth
+from pipeline.evaluation.poses import pose_errors
 
 SAMPLE_VIDEOS = Path(__file__).resolve().parents[1] / "sample_videos"
 

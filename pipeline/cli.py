@@ -7,6 +7,7 @@ traceback, and exit 1. No traceback reaches the terminal.
 """
 from __future__ import annotations
 
+import logging
 import os
 import signal
 import sys
@@ -43,12 +44,24 @@ def _version(value: bool) -> None:
 @app.callback()
 def callback(
     ctx: typer.Context,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars or stage messages.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress bars, stage messages or warnings.")] = False,
     version: Annotated[
         Optional[bool], typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
     ] = None,
 ) -> None:
     ctx.obj = {"quiet": quiet}
+    _log_to_terminal(logging.ERROR if quiet else logging.WARNING)
+
+
+def _log_to_terminal(level: int) -> None:
+    """The stages' warnings, one line each on stderr (the same lines are in their stats.json)."""
+    logger = logging.getLogger("reenact")
+    logger.handlers.clear()
+    handler = logging.StreamHandler()  # sys.stderr as it is now, so a test's capture sees it
+    handler.setFormatter(logging.Formatter("reenact: %(message)s"))
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    logger.propagate = False
 
 
 def _reporter(ctx: typer.Context):

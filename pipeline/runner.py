@@ -17,6 +17,7 @@ never lose a good output.
 """
 from __future__ import annotations
 
+import logging
 import os
 import time
 from contextlib import contextmanager
@@ -35,6 +36,7 @@ from stages.errors import InputError
 from stages.scene import Scene
 
 Report = Callable[[str], None]
+log = logging.getLogger("reenact")
 PROVENANCE = "provenance.json"
 LOCK = ".lock"
 LOCK_OWNER = ".lock.owner"
@@ -202,6 +204,8 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
     manifest.set_stage(spec.name, status="done", **record)
     _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")
     report(f"{spec.name}: done in {wall_time_s:.2f} s -> {run.root / spec.name}")
+    for warning in stats.get("warnings", []):  # what changes the result is said, not only recorded
+        log.warning("%s: warning: %s", spec.name, warning)
     return "done"
 
 

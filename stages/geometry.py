@@ -12,6 +12,11 @@ from scipy.spatial.transform import Rotation
 _SMALL_ANGLE_RAD = 1e-6  # below this the closed forms of V and V^-1 switch to their Taylor series
 
 
+def wrap_angle(a_rad: np.ndarray) -> np.ndarray:
+    """Angles into [-pi, pi)."""
+    return (np.asarray(a_rad) + np.pi) % (2 * np.pi) - np.pi
+
+
 def pose(rotation: np.ndarray, translation: np.ndarray) -> np.ndarray:
     """4x4 homogeneous poses from (..., 3, 3) rotations and (..., 3) translations."""
     rotation, translation = np.asarray(rotation, float), np.asarray(translation, float)

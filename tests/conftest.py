@@ -69,31 +69,35 @@ def write_nmea(path: Path, t_s: np.ndarray, e: np.ndarray, n: np.ndarray, start=
     return path
 
 
+def build_clip(clip: Path, frames=30, gps_t_s=None, gps_lines=None, scene_extra=None, camera_extra=None, video=True) -> Path:
+    """A small clip folder: video, NMEA log, camera file and scene; keywords change one ingredient."""
+    clip.mkdir(parents=True)
+    if video:
+        write_video(clip / "video.mp4", frames=frames)
+    t_s = np.arange(-1.0, frames / 30 + 1.0, 0.5) if gps_t_s is None else np.asarray(gps_t_s, float)
+    if gps_lines is None:
+        write_nmea(clip / "gps.nmea", t_s, 5.0 * t_s, 0.5 * t_s)
+    else:
+        (clip / "gps.nmea").write_text("\n".join(gps_lines) + "\n")
+    camera = {"width": 160, "height": 96, "model": "PINHOLE", "fx": 120.0, "fy": 120.0, "cx": 80.0, "cy": 48.0,
+              "mount": {"position_m": [1.8, 0.0, 1.3], "rpy_deg": [0.0, 3.0, 0.0]},
+              "gps_antenna_m": [1.2, 0.0, 1.4], **(camera_extra or {})}  # fmt: skip
+    (clip / "camera.yaml").write_text(yaml.safe_dump(camera))
+    scene = {"name": clip.name, "gps": "gps.nmea", "camera": "camera.yaml", "video_start_utc": VIDEO_START.isoformat(),
+             "origin": {"lat": ORIGIN.lat, "lon": ORIGIN.lon, "alt": ORIGIN.alt}}  # fmt: skip
+    if video:
+        scene["video"] = "video.mp4"
+    scene.update(scene_extra or {})
+    (clip / "scene.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
+    return clip
+
+
 @pytest.fixture
 def make_clip(tmp_path):
-    """Build a small clip folder; keyword arguments change one ingredient at a time."""
+    """Build a small clip folder in the test's folder (see :func:`build_clip`)."""
 
-    def make(name="tiny", frames=30, gps_t_s=None, gps_lines=None, scene_extra=None, camera_extra=None, video=True):
-        clip = tmp_path / name
-        clip.mkdir()
-        if video:
-            write_video(clip / "video.mp4", frames=frames)
-        t_s = np.arange(-1.0, frames / 30 + 1.0, 0.5) if gps_t_s is None else np.asarray(gps_t_s, float)
-        if gps_lines is None:
-            write_nmea(clip / "gps.nmea", t_s, 5.0 * t_s, 0.5 * t_s)
-        else:
-            (clip / "gps.nmea").write_text("\n".join(gps_lines) + "\n")
-        camera = {"width": 160, "height": 96, "model": "PINHOLE", "fx": 120.0, "fy": 120.0, "cx": 80.0, "cy": 48.0,
-                  "mount": {"position_m": [1.8, 0.0, 1.3], "rpy_deg": [0.0, 3.0, 0.0]},
-                  "gps_antenna_m": [1.2, 0.0, 1.4], **(camera_extra or {})}  # fmt: skip
-        (clip / "camera.yaml").write_text(yaml.safe_dump(camera))
-        scene = {"name": name, "gps": "gps.nmea", "camera": "camera.yaml", "video_start_utc": VIDEO_START.isoformat(),
-                 "origin": {"lat": ORIGIN.lat, "lon": ORIGIN.lon, "alt": ORIGIN.alt}}  # fmt: skip
-        if video:
-            scene["video"] = "video.mp4"
-        scene.update(scene_extra or {})
-        (clip / "scene.yaml").write_text(yaml.safe_dump(scene, sort_keys=False))
-        return clip
+    def make(name="tiny", **ingredients):
+        return build_clip(tmp_path / name, **ingredients)
 
     return make
 

@@ -4,11 +4,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stages import metrics
+from pipeline.evaluation import trajectory as metrics
+from pipeline.evaluation.fuse import time_sync_error
+from pipeline.evaluation.ground_truth import crash_facts, gps_truth, vehicle_truth
 from stages.artifacts import read_json
 from stages.fuse import FuseConfig
-from stages.fuse.bench import time_sync_error
-from stages.ground_truth import crash_facts, gps_truth, vehicle_truth
 
 pytestmark = pytest.mark.slow  # the whole pipeline on every sample clip
 

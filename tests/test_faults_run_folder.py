@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 from filelock import FileLock
 
-from conftest import assert_clean_failure, write_nmea
+from conftest import assert_clean_failure, build_clip
 from pipeline.codehash import PROJECT_ROOT
 from stages.artifacts import Run
 
@@ -252,12 +252,15 @@ def test_a_full_disk_keeps_the_previous_output(finished_run, tmp_path):
 
 
 # -- kills and signals ----------------------------------------------------------------------------
-@pytest.fixture
-def long_run(make_clip, cli, tmp_path):
-    """A run whose simulate stage takes seconds: (run folder, its simulate output's bytes)."""
-    clip = make_clip(video=False, gps_t_s=LONG_DRIVE_S)
-    out = tmp_path / "long"
-    assert cli("--quiet", "run", clip, "--out", out).code == 0
+@pytest.fixture(scope="module")
+def long_run(tmp_path_factory):
+    """A run whose simulate stage takes seconds: (run folder, its simulate output's bytes). The
+    tests that share it each leave its outputs as they found them."""
+    from pipeline.runner import run_pipeline
+
+    root = tmp_path_factory.mktemp("long")
+    clip = build_clip(root / "clip", video=False, gps_t_s=LONG_DRIVE_S)
+    out = run_pipeline(clip, root / "run", None, False, True, lambda line: None).root
     return out, folder_bytes(out / "simulate")
 
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from conftest import sample_clip_dirs
-from stages.ground_truth import camera_truth, vehicle_truth
-from stages.sfm import pose_errors
+from pipeline.evaluation.ground_truth import camera_truth, vehicle_truth
+from pipeline.evaluation.poses import pose_errors
 from stages.track import TrackConfig
 
 pytestmark = pytest.mark.slow  # the front end on every sample clip

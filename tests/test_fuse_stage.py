@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from sample_videos.clipgen.clips import CLIPS, build_clip
-from stages import geometry, metrics
+from pipeline.evaluation import trajectory as metrics
+from stages import geometry
 from stages.artifacts import Run, read_json
 from stages.errors import InputError
 from stages.fuse import FuseConfig, run as fuse
@@ -232,7 +233,7 @@ def path_slip_deg(table: dict) -> np.ndarray:
     """Direction of travel minus heading of a trajectory table, per sample."""
     t = np.asarray(table["t_s"])
     course = np.arctan2(np.gradient(table["y"], t), np.gradient(table["x"], t))
-    return np.degrees(metrics.wrap_angle(course - np.asarray(table["yaw"])))
+    return np.degrees(geometry.wrap_angle(course - np.asarray(table["yaw"])))
 
 
 def test_sideways_sfm_noise_is_put_back_on_the_heading_and_a_slide_kept(tmp_path):

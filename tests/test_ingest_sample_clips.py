@@ -10,7 +10,7 @@ from conftest import sample_clip_dirs
 from pipeline.registry import BY_NAME
 from pipeline.runner import prepare_run, run_stage
 from stages.gps import read_gps
-from stages.ground_truth import gps_truth
+from pipeline.evaluation.ground_truth import gps_truth
 
 CLIPS = sample_clip_dirs()
 NMEA_RESOLUTION_M = 0.02  # 1e-5 arc-minutes of latitude is 1.9 cm

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sfm_synthetic import make_sfm_run
+from pipeline.evaluation.poses import pose_errors
 from stages import sfm
 from stages.errors import InputError
 
@@ -17,7 +18,7 @@ def run_sfm(run, **overrides):
 
 
 def errors(run, truth):
-    return sfm.pose_errors(run.read_table("sfm", "poses.csv"), truth)
+    return pose_errors(run.read_table("sfm", "poses.csv"), truth)
 
 
 @pytest.mark.parametrize("mapper", ["incremental", "global"])

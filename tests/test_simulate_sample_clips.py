@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from stages.ground_truth import vehicle_truth
+from pipeline.evaluation.ground_truth import vehicle_truth
 from stages.simulate.presets import PRESETS
 from stages.simulate.simulation import simulate_vehicle
 

@@ -31,7 +31,7 @@ import numpy as np
 
 from stages import geometry
 from stages.fuse.scale import MAD_TO_SIGMA
-from stages.metrics import wrap_angle
+from stages.geometry import wrap_angle
 
 SLIDE_SIGMA = 6.0
 """A step's apparent slip beyond this many robust sigmas from the model's median is a slide.

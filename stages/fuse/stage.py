@@ -664,18 +664,3 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
         wall_s=time.perf_counter() - start,
         warnings=prep.warnings,
     )
-
-
-def sim3_trajectory(run: Run, cfg: FuseConfig) -> dict:
-    """The SfM + Sim3-only baseline (no graph): the scaled, aligned keyframes interpolated on
-    SE(3) to the frames, NaN where no model covers one; speed by the same central differences."""
-    prep = prepare(run, cfg)
-    t_s = prep.out_t_s
-    poses, owner, _ = sfm_coverage(t_s, prep.models, prep.inputs.rig)
-    covered = owner >= 0
-    table = {k: np.full(len(t_s), np.nan) for k in TRAJECTORY_COLUMNS}
-    table["t_s"] = t_s
-    if covered.sum() >= 2:
-        for k, v in output_table(t_s[covered], poses[covered], np.full(covered.sum(), np.nan)).items():
-            table[k][covered] = v
-    return table

@@ -39,6 +39,7 @@ import numpy as np
 from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
+from stages.geometry import wrap_angle
 from stages.simulate.actuation import (
     Actuation,
     Command,
@@ -69,10 +70,6 @@ class ServoGains:
     """Steering per metre-second of the reference point's integrated cross-track error (0: none)."""
     cross_track_limit_m_s: NonNegativeFloat = 0.1
     """The integrated cross-track error is clamped to +-this (anti-wind-up)."""
-
-
-def wrap_angle(a):
-    return (a + np.pi) % (2 * np.pi) - np.pi
 
 
 class PDServo:

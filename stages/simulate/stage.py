@@ -96,6 +96,8 @@ class SimulateResult:
     infeasible: list[dict]
     """Stretches beyond the car's grip, steering or torque: reason, times, where, demand, limit."""
     diverged: bool
+    warnings: list[str]
+    """What a reader of the result must know: each infeasible stretch, a diverged simulation."""
     real_time_factor: float
     wall_time_s: float
 
@@ -147,6 +149,15 @@ def trajectories_table(vehicle: str, out: SimulationOutput) -> dict[str, np.ndar
     }  # fmt: skip
 
 
+def result_warnings(out: SimulationOutput) -> list[str]:
+    lines = [
+        f"{i.reason} beyond the car's limit at {i.t_start_s:.2f}-{i.t_end_s:.2f} s "
+        f"(demand {i.demand:.3g} {i.unit}, limit {i.limit:.3g} {i.unit}): the input asks more than the car has"
+        for i in out.infeasible
+    ]
+    return lines + (["the simulation diverged from its input; the result does not follow it"] if out.diverged else [])
+
+
 def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
     traj, source = _input_trajectory(run, cfg)
     check_size(traj, source, cfg)
@@ -167,6 +178,6 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
         rms_error_m=e.rms_m, max_error_m=e.max_m, max_error_at_t_s=e.max_at_t_s, cross_track_rms_m=e.cross_track_rms_m,
         timing_rms_s=e.timing_rms_s, timing_max_s=e.timing_max_s, max_penetration_m=out.max_penetration_m,
         max_lateral_accel_m_s2=out.max_lateral_accel_m_s2, ground="plane" if out.ground.is_flat else "height field",
-        infeasible=[asdict(i) for i in out.infeasible], diverged=out.diverged,
+        infeasible=[asdict(i) for i in out.infeasible], diverged=out.diverged, warnings=result_warnings(out),
         real_time_factor=out.real_time_factor, wall_time_s=out.wall_time_s,
     )  # fmt: skip

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from stages.ground_truth import vehicle_truth
+from pipeline.evaluation.ground_truth import vehicle_truth
 from stages.simulate import synthetic
 from stages.simulate.presets import PRESETS, VehiclePreset
 from stages.simulate.simulation import simulate_vehicle
@@ -66,7 +66,7 @@ def bench(trajectories: dict[str, Trajectory], preset: VehiclePreset = PRESETS["
     }
 
 
-def main() -> None:  # python -m stages.simulate.bench [CLIP_DIR ...]
+def main() -> None:  # python -m pipeline.evaluation.simulate [CLIP_DIR ...]
     import sys
 
     clips = [Path(p) for p in sys.argv[1:]]

@@ -12,6 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stages.geometry import wrap_angle
+
 MOVING_M_S = 0.5
 """Yaw is scored only above this true speed: at a standstill heading comes from nothing moving."""
 
@@ -26,11 +28,6 @@ class TrajectoryErrors:
     """RMS heading error while the true speed exceeds :data:`MOVING_M_S`."""
     speed_rms_m_s: float
     rpe_step_s: float
-
-
-def wrap_angle(a_rad: np.ndarray) -> np.ndarray:
-    """Angles into [-pi, pi)."""
-    return (np.asarray(a_rad) + np.pi) % (2 * np.pi) - np.pi
 
 
 def rms(x: np.ndarray) -> float:

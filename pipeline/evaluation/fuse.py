@@ -15,11 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
-from stages import metrics
+from pipeline.evaluation import trajectory as metrics
 from stages.artifacts import Run
-from stages.fuse.stage import FuseConfig, prepare, run as fuse, sim3_trajectory
+from stages.fuse.stage import TRAJECTORY_COLUMNS, FuseConfig, output_table, prepare, run as fuse, sfm_coverage
 from stages.fuse.synthetic import SfmFaults, write_synthetic_sfm
-from stages.ground_truth import camera_truth, vehicle_truth
+from pipeline.evaluation.ground_truth import camera_truth, vehicle_truth
 
 
 KNOWN_SHIFT_S = 1.5
@@ -82,3 +82,18 @@ def bench(clip_dir: Path, run: Run) -> dict:
     for name, table in methods.items():
         out.update({f"{name}_{k}": v for k, v in _errors(table, truth).items()})
     return out
+
+
+def sim3_trajectory(run: Run, cfg: FuseConfig) -> dict:
+    """The SfM + Sim3-only baseline (no graph): the scaled, aligned keyframes interpolated on
+    SE(3) to the frames, NaN where no model covers one; speed by the same central differences."""
+    prep = prepare(run, cfg)
+    t_s = prep.out_t_s
+    poses, owner, _ = sfm_coverage(t_s, prep.models, prep.inputs.rig)
+    covered = owner >= 0
+    table = {k: np.full(len(t_s), np.nan) for k in TRAJECTORY_COLUMNS}
+    table["t_s"] = t_s
+    if covered.sum() >= 2:
+        for k, v in output_table(t_s[covered], poses[covered], np.full(covered.sum(), np.nan)).items():
+            table[k][covered] = v
+    return table
