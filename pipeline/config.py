@@ -114,8 +114,19 @@ def load_scene(clip_or_scene: Path) -> tuple[Path, Scene, BaseModel]:
     return path, scene, configs
 
 
+def with_override(fields: dict, dotted: str, value: str) -> dict:
+    """``fields`` with one ``--set`` applied; ``servo.position_gain_1_s2`` reaches a nested config."""
+    head, _, rest = dotted.partition(".")
+    if not rest:
+        return {**fields, head: value}
+    inner = fields.get(head)
+    return {**fields, head: with_override(inner if isinstance(inner, dict) else {}, rest, value)}
+
+
 def stage_config_from(name: str, fields: dict, source: Path, overrides: dict[str, str] | None = None):
     """A stage's config from resolved fields plus ``--set`` overrides, validated."""
     spec = next(s for s in STAGES if s.name == name)
-    merged = {**fields, **(overrides or {})}
+    merged = dict(fields)
+    for dotted, value in (overrides or {}).items():
+        merged = with_override(merged, dotted, value)
     return validate_record(source, TypeAdapter(spec.config), merged)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import assert_clean_failure
@@ -163,3 +164,24 @@ def test_stage_on_a_folder_that_is_no_run(cli, tmp_path):
 @pytest.mark.parametrize("args", [["run", ".", "--until", "nosuch"], ["stage", "nosuch", "."]])
 def test_unknown_stage_names(cli, args):
     assert_clean_failure(cli("--quiet", *args), "unknown stage 'nosuch'")
+
+
+@pytest.mark.parametrize("stage, group, field, value", NESTED, ids=lambda v: str(v))
+def test_a_nested_set_override_out_of_range(cli, ingested, stage, group, field, value):
+    result = cli("--quiet", "stage", stage, ingested, "--set", f"{group}.{field}={value}")
+    assert_clean_failure(result, "run.json", f"field '{group}.{field}'")
+
+
+def test_a_nested_set_override_reaches_its_field(cli, make_clip, tmp_path):
+    out = tmp_path / "run"
+    assert cli("--quiet", "run", make_clip(video=False, gps_t_s=np.arange(0.0, 10.0)), "--out", out).code == 0
+    result = cli("--quiet", "stage", "simulate", out, "--set", "servo.position_gain_1_s2=30", "--set", "lead_in.settle_s=0.5")
+    assert result.code == 0, result.lines
+    recorded = json.loads((out / "run.json").read_text())["config"]["simulate"]
+    assert recorded["servo"]["position_gain_1_s2"] == 30.0
+    assert recorded["servo"]["damping_gain_1_s"] == 7.5  # the other gains keep their values
+    assert recorded["lead_in"]["settle_s"] == 0.5
+
+
+def test_a_nested_set_of_an_unknown_field(cli, ingested):
+    assert_clean_failure(cli("--quiet", "stage", "simulate", ingested, "--set", "servo.gain=3"), "field 'servo.gain'", "unknown field")
