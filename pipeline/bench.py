@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import platform
+import subprocess
 import tempfile
 import time
 from pathlib import Path
@@ -17,7 +18,7 @@ from pipeline.config import SCENE_FILE, stage_config_from
 from pipeline.manifest import now_utc, package_versions
 from pipeline.registry import BY_NAME
 from pipeline.runner import prepare_run, run_stage
-from stages.artifacts import Run, write_json
+from stages.artifacts import Run, atomic_path, write_json
 from stages.errors import InputError
 from pipeline.evaluation import fuse as fuse_bench
 from stages.gps import read_gps
@@ -120,21 +121,54 @@ SECTIONS: dict[str, Callable[[Path, Run], dict]] = {
 }
 
 
-def format_table(rows: dict[str, dict[str, dict]]) -> str:
-    """One block per section: a line per figure, a column per clip."""
+def section_rows(rows: dict[str, dict[str, dict]]) -> dict[str, list[tuple[str, list[str]]]]:
+    """Per section, its figures in order, each with one formatted cell per clip."""
     clips = list(rows)
-    lines = []
+    tables = {}
     for section in SECTIONS:
         figures = list(dict.fromkeys(k for clip in clips for k in rows[clip].get(section, {})))
-        if not figures:
-            continue
-        width = max(len(f) for f in figures)
+        if figures:
+            tables[section] = [(f, [_cell(rows[c].get(section, {}).get(f)) for c in clips]) for f in figures]
+    return tables
+
+
+def format_table(rows: dict[str, dict[str, dict]]) -> str:
+    """One block per section: a line per figure, a column per clip."""
+    lines = []
+    for section, figures in section_rows(rows).items():
+        width = max(len(f) for f, _ in figures)
         lines.append(f"== {section}")
-        lines.append("  ".join(["figure".ljust(width)] + [c.rjust(14) for c in clips]))
-        for figure in figures:
-            cells = [_cell(rows[c].get(section, {}).get(figure)).rjust(14) for c in clips]
-            lines.append("  ".join([figure.ljust(width)] + cells))
+        lines.append("  ".join(["figure".ljust(width)] + [c.rjust(14) for c in rows]))
+        lines += ["  ".join([f.ljust(width)] + [c.rjust(14) for c in cells]) for f, cells in figures]
     return "\n".join(lines)
+
+
+def format_markdown(report: dict) -> str:
+    """BENCHMARKS.md: the figures of one run, with the commit, machine and date they belong to."""
+    rows, machine = report["clips"], report["machine"]
+    lines = [
+        "# Benchmarks",
+        "",
+        f"Written by `reenact bench` on {report['created_utc']}, commit `{report['commit']}`, "
+        f"{machine['cpus']} CPUs ({machine['platform']}). All figures come from this one run, one "
+        "measurement after another in one process: compare within the run; the machine is shared, "
+        "so absolute times are noisy. `outputs/bench/bench.json` has the same figures and the "
+        "package versions.",
+    ]
+    for section, figures in section_rows(rows).items():
+        lines += ["", f"## {section}", "", "| figure | " + " | ".join(rows) + " |", "|---" * (len(rows) + 1) + "|"]
+        lines += [f"| {f} | " + " | ".join(cells) + " |" for f, cells in figures]
+    return "\n".join(lines) + "\n"
+
+
+def git_commit(root: Path = SAMPLE_VIDEOS.parent) -> str:
+    """The commit the benchmark ran on, marked ``+changes`` when the work tree differs from it."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True, check=True)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True)
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return head.stdout.strip() + ("+changes" if dirty.stdout.strip() else "")
 
 
 def _cell(value) -> str:
@@ -144,6 +178,9 @@ def _cell(value) -> str:
 
 
 def run_bench(clips: list[Path] | None, out: Path, quiet: bool, echo: Callable[[str], None]) -> dict:
+    """Every section on every clip; figures to bench.json and BENCHMARKS.md (the sample clips'
+    own, in sample_videos/, when no clips are given; else beside bench.json)."""
+    custom_clips = bool(clips)
     clips = clips or sample_clips()
     if not clips:
         raise InputError(SAMPLE_VIDEOS, "no sample clips (folders with scene.yaml) to benchmark")
@@ -154,12 +191,16 @@ def run_bench(clips: list[Path] | None, out: Path, quiet: bool, echo: Callable[[
             rows[clip.name] = {name: section(clip, run) for name, section in SECTIONS.items()}
     report = {
         "created_utc": now_utc(),
+        "commit": git_commit(),
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "processor": platform.processor()},
         "packages": package_versions(),
         "clips": rows,
     }
     write_json(out / "bench.json", report)
+    markdown = (out if custom_clips else SAMPLE_VIDEOS) / "BENCHMARKS.md"
+    with atomic_path(markdown) as tmp:
+        tmp.write_text(format_markdown(report))
     echo(format_table(rows))
     if not quiet:
-        echo(f"written: {out / 'bench.json'}")
+        echo(f"written: {out / 'bench.json'}, {markdown}")
     return report
