@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from stages import geometry
 from stages.artifacts import Run
+from stages.spans import true_runs
 
 
 @dataclass(frozen=True)
@@ -109,10 +110,9 @@ def write_synthetic_sfm(run: Run, frame_t_s, true_world_from_cam, vehicle_from_c
     dropped = np.zeros(len(key), bool)
     for a, b in faults.dropped:
         dropped |= (frame_t_s[key] >= a) & (frame_t_s[key] <= b)
-    runs = np.cumsum(np.diff(np.concatenate([[1], dropped.astype(int)])) == -1)  # new id after each drop
     rows, truth = [], {}
-    for model_id, label in enumerate(np.unique(runs[~dropped])):
-        idx = key[(runs == label) & ~dropped]
+    for model_id, (start, stop) in enumerate(true_runs(~dropped)):  # each registered stretch is a model
+        idx = key[start:stop]
         if len(idx) < 2:
             continue
         true = true_world_from_cam[idx]

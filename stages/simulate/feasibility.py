@@ -12,6 +12,7 @@ import numpy as np
 
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.vehicle import GRAVITY_M_S2, max_bicycle_steer_rad
+from stages.spans import true_runs
 from stages.trajectory import Trajectory
 
 USABLE_GRIP = 0.8
@@ -68,19 +69,13 @@ def demands(traj: Trajectory, p: VehiclePreset) -> dict[str, tuple[np.ndarray, f
     }
 
 
-def _stretches(over: np.ndarray) -> list[tuple[int, int]]:
-    """Inclusive index ranges of the runs of True in ``over``."""
-    edges = np.diff(np.concatenate([[0], over.astype(np.int8), [0]]))
-    return list(zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1))
-
-
 def find_infeasible(traj: Trajectory, p: VehiclePreset) -> list[FeasibilityIssue]:
     """Every stretch where some demand exceeds its limit, in time order."""
     issues = []
     for reason, (demand, limit, unit) in demands(traj, p).items():
-        for i, j in _stretches(demand > limit):
-            peak = i + int(np.argmax(demand[i : j + 1]))
+        for i, stop in true_runs(demand > limit):
+            peak = i + int(np.argmax(demand[i:stop]))
             where = float(traj.x[peak]), float(traj.y[peak])
-            span = float(traj.t_s[i]), float(traj.t_s[j])
+            span = float(traj.t_s[i]), float(traj.t_s[stop - 1])
             issues.append(FeasibilityIssue(reason, *span, *where, float(demand[peak]), float(limit), unit))
     return sorted(issues, key=lambda issue: issue.t_start_s)
