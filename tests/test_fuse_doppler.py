@@ -1,8 +1,8 @@
-"""Which GPS fixes may scale SfM by their Doppler speed (stages/fuse/scale.steady_speed)."""
+"""Which GPS fixes may scale SfM by their Doppler speed (stages/fuse/doppler.steady_speed)."""
 import numpy as np
 
 from stages.fuse.inputs import Gps
-from stages.fuse.scale import doppler_correction, steady_speed
+from stages.fuse.doppler import doppler_correction, steady_speed
 
 NOISE_M_S = 0.1
 

@@ -17,7 +17,10 @@ import numpy as np
 
 from pipeline.evaluation import trajectory as metrics
 from stages.artifacts import Run
-from stages.fuse.stage import TRAJECTORY_COLUMNS, FuseConfig, output_table, prepare, run as fuse, sfm_coverage
+from stages.fuse import FuseConfig, run as fuse
+from stages.fuse.export import TRAJECTORY_COLUMNS, output_table
+from stages.fuse.motion import sfm_coverage
+from stages.fuse.stage import prepare
 from stages.fuse.synthetic import SfmFaults, write_synthetic_sfm
 from pipeline.evaluation.ground_truth import camera_truth, vehicle_truth
 

@@ -15,9 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stages import geometry
+from stages import geometry, robust
 from stages.fuse.inputs import Gps
-from stages.fuse.scale import MAD_TO_SIGMA, huber_weights
 
 SIGNIFICANCE_SIGMA = 3.0
 """A drift rate is removed only beyond this many standard errors (a sound model is left as it is)."""
@@ -56,8 +55,8 @@ def heading_drift(t_key_s, world_from_vehicle, gps: Gps, antenna_m: np.ndarray, 
     for _ in range(5):  # Huber IRLS
         coef = np.linalg.lstsq(design * weights[:, None], diff * weights, rcond=None)[0]
         res = diff - design @ coef
-        scale = MAD_TO_SIGMA * np.median(np.abs(res)) + 1e-9
-        weights = np.sqrt(huber_weights(res / scale, huber_k))
+        scale = robust.mad_sigma(res) + 1e-9
+        weights = np.sqrt(robust.huber_weights(res / scale, huber_k))
     sigma = scale / np.sqrt(np.sum(weights**2 * t**2))
     return HeadingDrift(float(coef[1]), float(sigma), int(use.sum()), float(scale))
 

@@ -1,12 +1,27 @@
-"""Fuse's map exports: GeoJSON (RFC 7946, lon/lat) and GPX 1.1 of the fused trajectory."""
+"""Fuse's outputs: the trajectory table (fuse/trajectory.csv) and its maps, GeoJSON (RFC 7946,
+lon/lat) and GPX 1.1."""
 from __future__ import annotations
 
 import gpxpy
 import gpxpy.gpx
 import numpy as np
 
+from stages import geometry
 from stages.artifacts import atomic_path, write_json
 from stages.geodesy import EnuFrame
+
+TRAJECTORY_COLUMNS = ("t_s", "x", "y", "z", "yaw", "pitch", "roll", "speed", "sigma_xy")
+
+
+def output_table(t_s: np.ndarray, poses: np.ndarray, sigma_xy_m: np.ndarray) -> dict:
+    """The TRAJECTORY_COLUMNS of world_from_vehicle poses: yaw unwrapped, speed by central differences."""
+    ypr = geometry.yaw_pitch_roll(poses[:, :3, :3])
+    xyz = poses[:, :3, 3]
+    velocity = np.gradient(xyz[:, :2], t_s, axis=0)
+    return {
+        "t_s": t_s, "x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2], "yaw": np.unwrap(ypr[:, 0]),
+        "pitch": ypr[:, 1], "roll": ypr[:, 2], "speed": np.linalg.norm(velocity, axis=1), "sigma_xy": sigma_xy_m,
+    }  # fmt: skip
 
 
 def geojson(lat: np.ndarray, lon: np.ndarray, alt: np.ndarray, t_s: np.ndarray, properties: dict) -> dict:

@@ -178,6 +178,7 @@ def estimate_uere(res_h: np.ndarray, res_v: np.ndarray, hdop: np.ndarray, floor_
     For a 2-D normal with per-axis sigma, median(r^2) = 2 ln 2 sigma^2; for |z|, median = 0.674 sigma.
     """
     u_h = np.sqrt(np.median((res_h / hdop) ** 2) / (2 * np.log(2)))
+    # robust.mad_sigma's estimator but for its constant (1 / 0.6745 = 1.48258, not 1.4826): kept, so the output stays
     u_v = np.median(res_v / hdop) / 0.6745
     return max(float(u_h), floor_m), max(float(u_v), floor_m)
 

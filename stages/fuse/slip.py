@@ -29,8 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stages import geometry
-from stages.fuse.scale import MAD_TO_SIGMA
+from stages import geometry, robust
 from stages.geometry import wrap_angle
 
 SLIDE_SIGMA = 6.0
@@ -68,7 +67,7 @@ def apparent_slip(t_key_s: np.ndarray, world_from_vehicle: np.ndarray, min_speed
         return None
     angle = np.where(moving, wrap_angle(np.arctan2(rel[:, 1, 3], rel[:, 0, 3]) - half_yaw(rel)), np.nan)
     median = float(np.nanmedian(angle))
-    sigma = MAD_TO_SIGMA * float(np.nanmedian(np.abs(wrap_angle(angle - median))))
+    sigma = float(robust.mad_sigma(wrap_angle(angle - median)))  # NaN steps (unmoving) left out
     return Slip(angle, median, max(sigma, 1e-6))
 
 

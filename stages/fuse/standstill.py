@@ -10,8 +10,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import median_filter
 
+from stages import robust
 from stages.fuse.inputs import Gps
-from stages.fuse.scale import MAD_TO_SIGMA
+from stages.spans import true_runs
 
 SPEED_NOISE_K = 3.0
 """A fix is still when its speed is within this many noise sigmas of zero."""
@@ -19,22 +20,9 @@ DRIVING_M_S = 2.0
 """Frames above this GPS speed calibrate the flow-per-speed ratio."""
 
 
-def speed_noise_m_s(speed_m_s: np.ndarray) -> float:
-    """Noise sigma of Doppler speed: MAD of second differences / sqrt(6) (white noise model)."""
-    d2 = np.diff(speed_m_s[np.isfinite(speed_m_s)], 2)
-    return float(MAD_TO_SIGMA * np.median(np.abs(d2)) / np.sqrt(6)) if len(d2) else np.nan
-
-
 def samples_in(window_s: float, t_s: np.ndarray) -> int:
     """How many samples of the (roughly regular) series ``t_s`` span ``window_s`` (at least one)."""
     return max(1, int(round(window_s / float(np.median(np.diff(t_s)))))) if len(t_s) > 1 else 1
-
-
-def spans_of(mask: np.ndarray, t_s: np.ndarray) -> list[tuple[float, float]]:
-    """(start, end) times of the runs of True in ``mask`` (a run of one sample is a point)."""
-    edges = np.diff(np.concatenate([[0], mask.astype(int), [0]]))
-    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
-    return [(float(t_s[a]), float(t_s[b])) for a, b in zip(starts, ends)]
 
 
 def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: float, min_span_s: float, margin_s: float):
@@ -50,7 +38,7 @@ def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: 
     speed = gps.speed_m_s
     if not np.isfinite(speed).sum() >= 5:
         return np.zeros(len(frame_t_s), bool), [], {"speed_m_s": None, "flow_px": None}
-    threshold = max(floor_m_s, SPEED_NOISE_K * speed_noise_m_s(speed))
+    threshold = max(floor_m_s, SPEED_NOISE_K * robust.white_noise_sigma(speed))
     still_fix = np.isfinite(speed) & (speed < threshold)
     # motion must show for longer than the margin: one noisy fix in a stop is not the car moving
     still_fix = median_filter(still_fix, size=samples_in(margin_s, gps.t_s) | 1, mode="nearest")
@@ -61,7 +49,8 @@ def still_frames(frame_t_s: np.ndarray, gps: Gps, flow: dict | None, floor_m_s: 
     if flow is not None:
         flow_px, flow_still = flow_threshold(frame_t_s, gps, flow, threshold, margin_s)
         still &= flow_still
-    spans = [(a + margin_s, b - margin_s) for a, b in spans_of(still, frame_t_s) if b - a - 2 * margin_s >= min_span_s]
+    runs = [(float(frame_t_s[a]), float(frame_t_s[b - 1])) for a, b in true_runs(still)]  # first and last still frame
+    spans = [(a + margin_s, b - margin_s) for a, b in runs if b - a - 2 * margin_s >= min_span_s]
     keep = np.zeros_like(still)
     for a, b in spans:
         keep |= (frame_t_s >= a) & (frame_t_s <= b)

@@ -25,12 +25,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from stages import geometry
+from stages import geometry, robust
 from stages.fuse.inputs import Gps
-from stages.fuse.scale import MAD_TO_SIGMA
 
-TUKEY_C = 4.685
-"""Biweight tuning constant in sigmas (95% efficiency on Gaussian residuals)."""
 MIN_FIXES = 5
 """Fewest fixes a profile must overlap to take part."""
 
@@ -105,10 +102,9 @@ def robust_chi2(res: np.ndarray, inside: np.ndarray, min_overlap: int) -> np.nda
     enough = count >= min_overlap
     if not enough.any():
         return np.full(len(res), np.inf)
-    mad = np.nanmedian(np.where(inside[enough], np.abs(res[enough]), np.nan), axis=1)
-    u = res / max(MAD_TO_SIGMA * float(mad.min()), 1e-12)
-    rho = np.where(np.abs(u) < TUKEY_C, 1 - (1 - (u / TUKEY_C) ** 2) ** 3, 1.0) * TUKEY_C**2 / 3  # 2 rho: ~u^2 near 0
-    return np.where(enough, np.sum(rho * inside, axis=1) / np.maximum(count, 1), np.inf)
+    sigma = robust.mad_sigma(np.where(inside[enough], res[enough], np.nan), axis=1)
+    u = res / max(float(sigma.min()), 1e-12)
+    return np.where(enough, np.sum(robust.tukey_cost(u) * inside, axis=1) / np.maximum(count, 1), np.inf)
 
 
 def estimate_offset(
