@@ -1,0 +1,130 @@
+"""COLMAP's mappers on the verified database: incremental from several initial pairs (the
+best-supported model kept) or global; the focal length refined for an uncalibrated camera."""
+from __future__ import annotations
+
+import os
+from contextlib import nullcontext
+from pathlib import Path
+
+import pycolmap
+from tqdm import tqdm
+
+from stages.sfm.config import SfmConfig
+from stages.sfm.logs import colmap_log
+from stages.workers import worker_pool
+
+
+def map_database(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm, log_path: Path
+) -> dict[int, pycolmap.Reconstruction]:
+    """Run the chosen mapper; intrinsics stay fixed for a calibrated camera (see notes: forward
+    motion with focal refinement switched on fails to register beyond the initial pair)."""
+    pycolmap.set_random_seed(cfg.seed)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if cfg.mapper == "incremental":
+        return map_incremental(db_path, image_dir, out_dir, cfg, bar, log_path)
+    options = pycolmap.GlobalPipelineOptions(min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads)
+    options.mapper.num_threads = cfg.threads
+    options.mapper.bundle_adjustment.refine_focal_length = False
+    options.mapper.bundle_adjustment.refine_extra_params = False
+    options.mapper.bundle_adjustment.refine_principal_point = False
+    return pycolmap.global_mapping(str(db_path), str(image_dir), str(out_dir), options)
+
+
+def incremental_options(cfg: SfmConfig, init_pair: tuple[int, int] | None) -> pycolmap.IncrementalPipelineOptions:
+    """COLMAP's incremental mapper set up for calibrated KLT tracks along a drive."""
+    options = pycolmap.IncrementalPipelineOptions(
+        extract_colors=False, multiple_models=init_pair is None, min_model_size=3, random_seed=cfg.seed, num_threads=cfg.threads
+    )
+    if init_pair is not None:  # a forced pair would seed every further model too
+        options.init_image_id1, options.init_image_id2 = init_pair
+    # Registering from 2D-2D matches alone took 190 of curvy_road's 206 s and placed a stretch
+    # of far-field keyframes 3-5 deg off; a keyframe that PnP cannot place starts a new model.
+    options.structure_less_registration_fallback = False
+    options.mapper.num_threads = cfg.threads
+    options.ba_refine_focal_length = options.ba_refine_extra_params = options.ba_refine_principal_point = False
+    options.mapper.abs_pose_refine_focal_length = options.mapper.abs_pose_refine_extra_params = False
+    options.mapper.init_max_forward_motion = cfg.init_max_forward_motion
+    options.mapper.init_min_tri_angle = cfg.init_min_tri_angle_deg
+    options.mapper.abs_pose_max_error = cfg.registration_max_error_px
+    options.mapper.filter_max_reproj_error = cfg.max_reprojection_error_px
+    options.mapper.filter_min_tri_angle = options.triangulation.min_angle = cfg.min_tri_angle_deg
+    # Near-road KLT tracks die within a few frames and often link just two keyframes; they are
+    # the points that fix the scale (curvy_road, 12 px keyframes: 1.5% of path without, 0.83% with).
+    options.triangulation.ignore_two_view_tracks = False
+    return options
+
+
+def early_init_pairs(db_path: Path, cfg: SfmConfig) -> list[tuple[int, int]]:
+    """Well-conditioned initial pairs at the start of the drive: from each of the first
+    keyframes, the widest verified calibrated pair (essential matrix) that still keeps
+    COLMAP's ``init_min_num_inliers``; a wide baseline gives the initial points depth."""
+    min_inliers = pycolmap.IncrementalMapperOptions().init_min_num_inliers
+    with pycolmap.Database.open(str(db_path)) as db:
+        pair_ids, geometries = db.read_two_view_geometries()
+    widest: dict[int, int] = {}
+    for pair_id, geometry in zip(pair_ids, geometries):
+        i, j = pycolmap.pair_id_to_image_pair(pair_id)
+        calibrated = geometry.config == pycolmap.TwoViewGeometryConfiguration.CALIBRATED
+        if calibrated and len(geometry.inlier_matches) >= min_inliers:
+            widest[i] = max(widest.get(i, j), j)
+    return [(i, widest[i]) for i in sorted(widest)[: max(cfg.init_pair_candidates - 1, 0)]]
+
+
+def model_support(models: dict[int, pycolmap.Reconstruction]) -> tuple[int, int]:
+    """How much of the data a candidate's largest model explains: keyframes registered, then
+    observations kept within the reprojection limit. A model that bent at a weak stretch keeps
+    fewer tracks consistent (curvy_road, 10 px keyframes: COLMAP's pick 21.7k observations and
+    8.4% of path; early pairs 26.6-26.8k and 0.31-0.44%)."""
+    if not models:
+        return 0, 0
+    best = max(models.values(), key=lambda r: r.num_reg_images())
+    return best.num_reg_images(), best.compute_num_observations()
+
+
+def map_incremental(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm, log_path: Path
+) -> dict[int, pycolmap.Reconstruction]:
+    """Incremental mapping from each candidate initial pair; the best-supported result is kept.
+
+    The model COLMAP grows depends strongly on its initial pair where the geometry is weak
+    (curvy_road at 12 px keyframes: 8.5% of path from COLMAP's pick, 0.31% from an early one);
+    only internal evidence chooses, never ground truth or GPS. COLMAP's own pair is mapped here
+    (with the progress bar), the others alongside in worker processes, each on ``threads``.
+    """
+    candidates = [None, *early_init_pairs(db_path, cfg)]
+    bar.set_description(f"sfm: incremental mapping from {len(candidates)} initial pairs")
+    workers = max(1, min(len(candidates) - 1, (os.cpu_count() or 1) - 1))
+    with worker_pool(workers, preload=("pycolmap",)) if len(candidates) > 1 else nullcontext() as pool:
+        alongside = [
+            pool.apply_async(map_from_pair, (db_path, image_dir, out_dir / str(k), cfg, pair, log_path))
+            for k, pair in enumerate(candidates[1:], 1)
+        ]
+        map_from_pair(db_path, image_dir, out_dir / "0", cfg, None, None, bar)
+        for job in alongside:
+            job.get()
+    found = [read_models(out_dir / str(k)) for k in range(len(candidates))]
+    return max(found, key=model_support)  # the first of equals: COLMAP's own pair
+
+
+def map_from_pair(
+    db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, init_pair: tuple[int, int] | None,
+    log_path: Path | None, bar: tqdm | None = None,
+) -> None:  # fmt: skip
+    """One incremental mapping, its models written to ``out_dir/<k>`` (a Reconstruction does not
+    pickle back from a worker process); in a worker, COLMAP logs to its own file beside ``log_path``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pycolmap.set_random_seed(cfg.seed)
+    progress = {} if bar is None else {"initial_image_pair_callback": lambda: bar.update(2), "next_image_callback": bar.update}
+    with colmap_log(log_path) if log_path is not None else nullcontext():
+        pycolmap.incremental_mapping(str(db_path), str(image_dir), str(out_dir), incremental_options(cfg, init_pair), **progress)
+
+
+def read_models(out_dir: Path) -> dict[int, pycolmap.Reconstruction]:
+    return {int(d.name): pycolmap.Reconstruction(str(d)) for d in out_dir.iterdir() if d.is_dir() and d.name.isdigit()}
+
+
+def refine_intrinsics(rec: pycolmap.Reconstruction) -> None:
+    """For a camera known only by a field-of-view guess: bundle adjustment with the focal free."""
+    options = pycolmap.BundleAdjustmentOptions(refine_focal_length=True, refine_extra_params=False, refine_principal_point=False)
+    pycolmap.bundle_adjustment(rec, options)
