@@ -4,7 +4,7 @@ One reader serves the simulator's input, the scene's other vehicles and the grou
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
@@ -29,8 +29,9 @@ class Trajectory:
         return len(self.t_s)
 
     def until(self, t_end_s: float) -> "Trajectory":
+        """The path up to ``t_end_s`` (a plain trajectory, also of a subclass with more fields)."""
         keep = self.t_s <= t_end_s
-        return Trajectory(*(getattr(self, f)[keep] for f in self.__dataclass_fields__))
+        return Trajectory(*(getattr(self, f.name)[keep] for f in fields(Trajectory)))
 
 
 def heading_and_speed(t_s: np.ndarray, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

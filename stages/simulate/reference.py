@@ -61,16 +61,13 @@ def denoised(traj: Trajectory) -> Trajectory:
 
 
 @dataclass(frozen=True)
-class Reference:
-    """The reference sampled every ``dt_s`` (all arrays of one length, SI units)."""
+class Reference(Trajectory):
+    """The input (after its lead-in) sampled every ``dt_s``, with what the controllers derive from it.
+
+    The :class:`Trajectory` fields are the reference point's timed path; all arrays have one length.
+    """
 
     dt_s: float
-    t_s: np.ndarray
-    x: np.ndarray
-    y: np.ndarray
-    z: np.ndarray
-    yaw: np.ndarray
-    speed: np.ndarray
     accel: np.ndarray
     """Along-track acceleration (m/s^2), the speed loop's feed-forward."""
     yaw_rate: np.ndarray
@@ -84,9 +81,6 @@ class Reference:
     """Arc length along the front-axle path (m)."""
     n_input: int
     """Samples up to the input's end; later ones are the straight pad."""
-
-    def __len__(self) -> int:
-        return len(self.t_s)
 
     def index_after(self, dt_s: float) -> np.ndarray:
         """Per sample, the index ``dt_s`` later (clamped to the last sample)."""
@@ -147,5 +141,6 @@ def build_reference(traj: Trajectory, wheelbase_m: float, dt_s: float) -> Refere
     front_heading = _hold_undefined(np.arctan2(fdy, fdx), front_speed > MOVING_M_S, yaw)
     front_s = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(front_x), np.diff(front_y)))])
     return Reference(
-        dt_s, t, x, y, z, yaw, speed, accel, yaw_rate, grade, front_x, front_y, front_heading, front_s, n_input
-    )
+        t_s=t, x=x, y=y, z=z, yaw=yaw, speed=speed, dt_s=dt_s, accel=accel, yaw_rate=yaw_rate, grade=grade,
+        front_x=front_x, front_y=front_y, front_heading=front_heading, front_s=front_s, n_input=n_input,
+    )  # fmt: skip
