@@ -7,14 +7,14 @@ import pytest
 
 from stages.simulate.ground import Ground
 from stages.simulate.presets import PRESETS, vehicle_preset
-from stages.simulate.vehicle import Vehicle, ackermann_angles, compile_world, world_mjcf
+from stages.simulate.vehicle import Fleet, ackermann_angles, world_mjcf
 
 SEDAN = PRESETS["sedan"]
 
 
 def _car(preset=SEDAN, ground=Ground(0.0)):
-    model, data = compile_world(world_mjcf([("ego/", preset, (0.0, 0.0, 0.0), 0.0)], ground, 0.002))
-    return model, data, Vehicle(model, "ego/", preset)
+    model = mujoco.MjModel.from_xml_string(world_mjcf([("ego/", preset, (0.0, 0.0, 0.0), 0.0)], ground, 0.002))
+    return model, mujoco.MjData(model), Fleet(model, ["ego/"], [preset])
 
 
 def _run(model, data, seconds):
@@ -47,7 +47,7 @@ def test_a_car_with_no_torque_coasts_to_a_stop_without_rolling_back():
     speeds = []
     for _ in range(120):
         _run(model, data, 0.1)
-        speeds.append(car.state(data).speed)
+        speeds.append(car.states(data).speed)
     decel = (speeds[0] - speeds[20]) / 2.0
     assert decel == pytest.approx(SEDAN.rolling_resistance * 9.81, rel=0.2)
     assert abs(speeds[-1]) < 0.005
@@ -63,9 +63,9 @@ def test_brakes_stop_the_car_and_hold_it_on_a_slope_without_creeping_back():
     data.qpos[3:7] = (np.cos(-0.05), 0.0, np.sin(-0.05), 0.0)  # pitched nose-up with the road
     car.apply(data, 0.0, 0.0, hold=True)
     _run(model, data, 1.0)
-    start = car.state(data).x
+    start = car.states(data).x
     _run(model, data, 5.0)
-    assert abs(car.state(data).x - start) < 0.015  # soft contacts creep, but by < 3 mm/s
+    assert abs(car.states(data).x - start) < 0.015  # soft contacts creep, but by < 3 mm/s
 
 
 def test_ackermann_turns_the_inner_wheel_further():

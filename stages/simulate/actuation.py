@@ -10,15 +10,16 @@ never drives faster than the tyres can carry through the curve it is steering
 """
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 
 from stages.simulate.feasibility import USABLE_GRIP
-from stages.simulate.presets import VehiclePreset
+from stages.simulate.presets import VehiclePreset, preset_array
 from stages.simulate.reference import Reference
-from stages.simulate.vehicle import GRAVITY_M_S2, VehicleState, effective_mass_kg, max_bicycle_steer_rad
+from stages.simulate.vehicle import GRAVITY_M_S2, VehicleStates, effective_mass_kg, max_bicycle_steer_rad
+from stages.simulate.world import World, WorldVehicle
 
 STOPPED_M_S = 0.05
 """A reference slower than this is standing still."""
@@ -27,14 +28,23 @@ HOLD_BELOW_M_S = 0.3
 DRIVEN_WHEELS = 2
 GOVERNOR_GAIN_1_S = 2.0
 """How hard the grip governor brakes per m/s over the grip-limited speed (force per kg)."""
+STEER_SLOT = 0
+"""The row of a controller's memory that holds the rate-limited steering angle."""
 
 
-class Command(NamedTuple):
-    steer_rad: float
+def clamp(value, low, high):
+    """``value`` limited to ``[low, high]``, element-wise."""
+    return np.minimum(np.maximum(value, low), high)
+
+
+class Commands(NamedTuple):
+    """What the controllers ask of their vehicles, one entry a vehicle."""
+
+    steer_rad: np.ndarray
     """Bicycle (front-axle centre) angle, > 0 turning left."""
-    wheel_torque_nm: float
+    wheel_torque_nm: np.ndarray
     """Per driven wheel: > 0 drives, < 0 brakes."""
-    hold: bool
+    hold: np.ndarray
     """Hold the car with the full brake."""
 
 
@@ -55,7 +65,7 @@ def standstill(ref: Reference, lookahead_s: float) -> np.ndarray:
     return stopped & stopped[ref.index_after(max(lookahead_s, ref.dt_s))]
 
 
-def along_track_error_m(ref_x: float, ref_y: float, ref_cos: float, ref_sin: float, s: VehicleState) -> float:
+def along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, s: VehicleStates) -> np.ndarray:
     """How far the time-synchronised reference point lies ahead of the car along the reference.
 
     Measured along the reference's heading (not the car's), so a car that has slid off and
@@ -65,31 +75,53 @@ def along_track_error_m(ref_x: float, ref_y: float, ref_cos: float, ref_sin: flo
 
 
 class Actuation:
-    """Clamps a controller's steering and force to what the preset allows."""
+    """Clamps the controllers' steering and force to what each vehicle's preset allows."""
 
-    def __init__(self, p: VehiclePreset, dt_s: float):
-        self.max_steer_rad = max_bicycle_steer_rad(p)
-        self.max_steer_step_rad = p.max_steer_rate_rad_s * dt_s
-        self.force_to_wheel_torque = p.wheel_radius_m / DRIVEN_WHEELS
-        self.max_drive_nm = p.max_drive_torque_nm
-        self.max_brake_nm = p.max_brake_torque_nm
-        self.mass_kg = p.mass_kg
-        self.grip_m_s2 = USABLE_GRIP * p.tyre_friction * GRAVITY_M_S2
-        self.wheelbase_m = p.wheelbase_m
-        self.steer_rad = 0.0
+    def __init__(self, presets: Sequence[VehiclePreset], dt_s: float):
+        self.max_steer_rad = preset_array(presets, max_bicycle_steer_rad)
+        self.max_steer_step_rad = preset_array(presets, lambda p: p.max_steer_rate_rad_s * dt_s)
+        self.force_to_wheel_torque = preset_array(presets, lambda p: p.wheel_radius_m / DRIVEN_WHEELS)
+        self.max_drive_nm = preset_array(presets, "max_drive_torque_nm")
+        self.max_brake_nm = preset_array(presets, "max_brake_torque_nm")
+        self.mass_kg = preset_array(presets, "mass_kg")
+        self.grip_m_s2 = preset_array(presets, lambda p: USABLE_GRIP * p.tyre_friction * GRAVITY_M_S2)
+        self.wheelbase_m = preset_array(presets, "wheelbase_m")
 
-    def grip_limited_force_n(self, force_n: float, speed_m_s: float) -> float:
-        """``force_n``, or a braking force if the car is too fast for the curve it steers."""
-        curvature = abs(math.tan(self.steer_rad)) / self.wheelbase_m
-        if curvature * speed_m_s**2 <= self.grip_m_s2:
+    def grip_limited_force_n(self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray) -> np.ndarray:
+        """``force_n``, or a braking force where a car is too fast for the curve it steers."""
+        curvature = np.abs(np.tan(steer_rad)) / self.wheelbase_m
+        over = curvature * speed_m_s**2 > self.grip_m_s2
+        if not over.any():
             return force_n
-        limit_m_s = math.sqrt(self.grip_m_s2 / curvature)
-        return min(force_n, self.mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s))
+        limit_m_s = np.sqrt(self.grip_m_s2 / np.where(over, curvature, 1.0))
+        return np.where(over, np.minimum(force_n, self.mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s)), force_n)
 
-    def command(self, steer_rad: float, force_n: float, hold_requested: bool, speed_m_s: float) -> Command:
-        step = min(max(steer_rad - self.steer_rad, -self.max_steer_step_rad), self.max_steer_step_rad)
-        self.steer_rad = min(max(self.steer_rad + step, -self.max_steer_rad), self.max_steer_rad)
-        hold = hold_requested and abs(speed_m_s) < HOLD_BELOW_M_S
-        force_n = self.grip_limited_force_n(force_n, speed_m_s)
-        torque = min(max(force_n * self.force_to_wheel_torque, -self.max_brake_nm), self.max_drive_nm)
-        return Command(self.steer_rad, 0.0 if hold else torque, hold)
+    def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray) -> Commands:
+        """The commands within the limits; the steering angle reached is written to ``memory[STEER_SLOT]``."""
+        step = clamp(steer_rad - memory[STEER_SLOT], -self.max_steer_step_rad, self.max_steer_step_rad)
+        steer = clamp(memory[STEER_SLOT] + step, -self.max_steer_rad, self.max_steer_rad)
+        memory[STEER_SLOT] = steer
+        hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
+        force_n = self.grip_limited_force_n(force_n, speed_m_s, steer)
+        torque = clamp(force_n * self.force_to_wheel_torque, -self.max_brake_nm, self.max_drive_nm)
+        return Commands(steer, np.where(hold, 0.0, torque), hold)
+
+
+class GroupController:
+    """What a controller of some of a world's vehicles holds: their indices and preset values, a
+    table of per-step reference values on the world's clock (rows from :meth:`per_sample`), the
+    reference's standstill flags, and the actuation limits."""
+
+    def __init__(self, world: World, vehicles: Sequence[int], lookahead_s: float):
+        self.vehicles = np.asarray(vehicles, dtype=int)
+        presets = [world.vehicles[v].preset for v in self.vehicles]
+        self.mass_kg = preset_array(presets, "mass_kg")
+        self.wheelbase_m = preset_array(presets, "wheelbase_m")
+        self.table = world.per_step(self.vehicles, self.per_sample)
+        """(n_steps, rows, vehicles)."""
+        self.hold = world.per_step(self.vehicles, lambda v: standstill(v.reference, lookahead_s)[None])[:, 0]
+        self.actuation = Actuation(presets, world.dt_s)
+
+    def per_sample(self, vehicle: WorldVehicle) -> np.ndarray:
+        """The rows of :attr:`table` over one vehicle's reference samples."""
+        raise NotImplementedError

@@ -87,12 +87,15 @@ def ground_along_path(
     )
 
 
-def deepest_penetration_m(model: mujoco.MjModel, data: mujoco.MjData, ground_geom_id: int) -> float:
-    """The deepest current penetration (m, >= 0) of any geom into the ground."""
+def penetration_by_vehicle_m(data: mujoco.MjData, tyre_vehicle: np.ndarray, n_vehicles: int) -> np.ndarray:
+    """Per vehicle, the deepest current penetration (m, >= 0) of its tyres into the ground.
+
+    ``tyre_vehicle`` maps each geom id to its vehicle's index if it is a tyre, else to -1. Tyres
+    touch nothing but the ground (collision bits), so every contact of a tyre is one with the ground.
+    """
+    deepest = np.zeros(n_vehicles + 1)  # the last entry collects the contacts of no tyre
     n = data.ncon
-    if n == 0:
-        return 0.0
-    contact = data.contact
-    on_ground = (contact.geom[:n] == ground_geom_id).any(axis=1)
-    depths = -contact.dist[:n][on_ground]
-    return float(max(depths.max(initial=0.0), 0.0))
+    if n:
+        contact = data.contact
+        np.maximum.at(deepest, tyre_vehicle[contact.geom[:n]].max(axis=1), -contact.dist[:n])
+    return deepest[:n_vehicles]

@@ -5,6 +5,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stages.trajectory import Trajectory
+
 TIMING_MIN_SPEED_M_S = 1.0
 """Timing error counts only where the reference moves at least this fast: below it a millimetre of
 position error reads as a large time offset, and the position error already bounds it."""
@@ -50,3 +52,17 @@ def tracking_errors(
         timing_rms_s=float(np.sqrt(np.mean(timing**2))) if timing.size else 0.0,
         timing_max_s=float(np.abs(timing).max(initial=0.0)),
     )
+
+
+def errors_against(simulated: Trajectory, traj: Trajectory) -> TrackingErrors:
+    """Errors of a simulated path against the input ``traj`` at the input's own samples.
+
+    The input's samples are the yardstick, not a resampling of them; those after the simulated
+    run's end are left out.
+    """
+    timed = traj.t_s <= simulated.t_s[-1]
+    t_s = traj.t_s[timed]
+    return tracking_errors(
+        t_s, np.interp(t_s, simulated.t_s, simulated.x), np.interp(t_s, simulated.t_s, simulated.y),
+        traj.x[timed], traj.y[timed], traj.yaw[timed], traj.speed[timed],
+    )  # fmt: skip

@@ -6,10 +6,13 @@ ground truth and simulation outputs all give that point. The body spans ``-rear_
 """
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
+from operator import attrgetter
 from pathlib import Path
 from typing import Annotated
 
+import numpy as np
 from pydantic import Field, NonNegativeFloat, PositiveFloat, TypeAdapter
 
 from stages.config import FieldProblem, stage_config, validate_record
@@ -75,6 +78,15 @@ class VehiclePreset:
     def body_centre_x_m(self) -> float:
         """x of the body's centre from the reference point (rear axle)."""
         return self.length_m / 2 - self.rear_overhang_m
+
+
+def preset_array(presets: Sequence[VehiclePreset], value: str | Callable[[VehiclePreset], float]) -> np.ndarray:
+    """A field (by name) or ``value(preset)`` of each preset: an array with one entry a vehicle.
+
+    Defined before PRESETS: validating them imports vehicle.py, which imports this function.
+    """
+    get = attrgetter(value) if isinstance(value, str) else value
+    return np.array([get(p) for p in presets], dtype=float)
 
 
 PRESETS: dict[str, VehiclePreset] = {

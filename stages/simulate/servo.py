@@ -17,7 +17,9 @@ needed to be at the right place at the right time rather than only on the path:
 * timing: an integral of the along-track error ``e`` (clamped against wind-up), which removes the
   steady lag any model mismatch leaves.
 
-The gains are per unit mass, so one set serves every preset.
+The gains are per unit mass, so one set serves every preset. One servo drives any number of vehicles
+of a world at once: every quantity is an array with one entry a vehicle, and the per-step reference
+values are laid on the world's clock once, so a control step only indexes a table.
 
 Steering, eq. 2: ``D = d_up . (u x d_fw)``, ``theta_D = acos(u . d_fw / |u| |d_fw|)`` with ``u``
 from the car's front-axle centre to the target point on the front-axle path (see
@@ -33,23 +35,19 @@ axle a few centimetres outside the input.
 """
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 
 import numpy as np
 from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
 from stages.geometry import wrap_angle
-from stages.simulate.actuation import (
-    Actuation,
-    Command,
-    along_track_error_m,
-    feedforward_force_n,
-    standstill,
-)
-from stages.simulate.presets import VehiclePreset
-from stages.simulate.reference import Reference
-from stages.simulate.vehicle import VehicleState
+from stages.simulate.actuation import Commands, GroupController, along_track_error_m, clamp, feedforward_force_n
+from stages.simulate.vehicle import VehicleStates
+from stages.simulate.world import World, WorldVehicle
+
+TIMING_SLOT, CROSS_TRACK_SLOT = 1, 2
+"""Rows of the controller memory holding the integrated along-track and cross-track errors (m s)."""
 
 
 @stage_config
@@ -72,65 +70,63 @@ class ServoGains:
     """The integrated cross-track error is clamped to +-this (anti-wind-up)."""
 
 
-class PDServo:
-    """The PD servo on one reference; :meth:`command` is called once per control step."""
+class PDServo(GroupController):
+    """The PD servo on the ``vehicles`` (indices) of ``world``; :meth:`command` acts once per control step."""
 
-    def __init__(self, ref: Reference, p: VehiclePreset, lookahead_s: float, gains: ServoGains = ServoGains()):
+    def __init__(self, world: World, vehicles: Sequence[int], lookahead_s: float, gains: ServoGains = ServoGains()):
         self.g = gains
-        self.p = p
-        self.mass_kg = p.mass_kg
         self.lookahead_s = lookahead_s
-        self.dt_s = ref.dt_s
-        ahead = ref.index_after(lookahead_s)
-        target_s = np.maximum(ref.front_s[ahead], ref.front_s + gains.min_lookahead_m)
+        self.dt_s = world.dt_s
+        super().__init__(world, vehicles, lookahead_s)
+
+    def per_sample(self, vehicle: WorldVehicle) -> np.ndarray:
+        ref = vehicle.reference
+        ahead = ref.index_after(self.lookahead_s)
+        target_s = np.maximum(ref.front_s[ahead], ref.front_s + self.g.min_lookahead_m)
         front_tx, front_ty = ref.front_point_at(target_s)
         chord = np.arctan2(front_ty - ref.front_y, front_tx - ref.front_x)
-        # Per-step arrays as Python lists: indexing them is several times cheaper than numpy.
-        self.ref_x, self.ref_y, self.ref_v = ref.x.tolist(), ref.y.tolist(), ref.speed.tolist()
-        self.ref_cos, self.ref_sin = np.cos(ref.yaw).tolist(), np.sin(ref.yaw).tolist()
-        self.target_x, self.target_y = ref.x[ahead].tolist(), ref.y[ahead].tolist()
-        self.front_tx, self.front_ty = front_tx.tolist(), front_ty.tolist()
-        self.chord_bias = wrap_angle(chord - ref.front_heading).tolist()
-        self.accel_travel_m = (ref.accel * lookahead_s**2 / 2).tolist()
-        self.feedforward = feedforward_force_n(ref, p).tolist()
-        self.hold = standstill(ref, lookahead_s).tolist()
-        self.actuation = Actuation(p, ref.dt_s)
-        self.timing_integral_m_s = 0.0
-        self.cross_track_integral_m_s = 0.0
+        return np.stack([
+            ref.x, ref.y, ref.speed, np.cos(ref.yaw), np.sin(ref.yaw), ref.x[ahead], ref.y[ahead], front_tx, front_ty,
+            wrap_angle(chord - ref.front_heading), ref.accel * self.lookahead_s**2 / 2,
+            feedforward_force_n(ref, vehicle.preset),
+        ])  # fmt: skip
 
-    def drive_force_n(self, k: int, s: VehicleState) -> float:
+    def drive_force_n(self, k: int, s: VehicleStates, memory: np.ndarray) -> np.ndarray:
         """Eq. 1 with damping, feed-forward and the timing integral (see the module docstring)."""
         g = self.g
-        c, sn = self.ref_cos[k], self.ref_sin[k]
-        to_target = (self.target_x[k] - s.x) * c + (self.target_y[k] - s.y) * sn
-        e_look = to_target - s.speed * self.lookahead_s - self.accel_travel_m[k]
-        e_now = along_track_error_m(self.ref_x[k], self.ref_y[k], c, sn, s)
+        ref_x, ref_y, ref_v, c, sn, target_x, target_y, _, _, _, accel_travel_m, feedforward = self.table[k]
+        to_target = (target_x - s.x) * c + (target_y - s.y) * sn
+        e_look = to_target - s.speed * self.lookahead_s - accel_travel_m
+        e_now = along_track_error_m(ref_x, ref_y, c, sn, s)
         limit = g.timing_limit_m_s
-        self.timing_integral_m_s = min(max(self.timing_integral_m_s + e_now * self.dt_s, -limit), limit)
+        memory[TIMING_SLOT] = clamp(memory[TIMING_SLOT] + e_now * self.dt_s, -limit, limit)
         feedback = (
             g.position_gain_1_s2 * e_look
-            + g.damping_gain_1_s * (self.ref_v[k] - s.speed)
-            + g.timing_gain_1_s3 * self.timing_integral_m_s
+            + g.damping_gain_1_s * (ref_v - s.speed)
+            + g.timing_gain_1_s3 * memory[TIMING_SLOT]
         )
-        return self.feedforward[k] + self.mass_kg * feedback
+        return feedforward + self.mass_kg * feedback
 
-    def steer_rad(self, k: int, s: VehicleState) -> float:
+    def steer_rad(self, k: int, s: VehicleStates, memory: np.ndarray) -> np.ndarray:
         """Eq. 2 towards the front-axle target, less the reference's own chord angle, plus the trim."""
-        c, sn = math.cos(s.yaw), math.sin(s.yaw)
-        ux = self.front_tx[k] - (s.x + self.p.wheelbase_m * c)
-        uy = self.front_ty[k] - (s.y + self.p.wheelbase_m * sn)
+        ref_x, ref_y, _, ref_cos, ref_sin, _, _, front_tx, front_ty, chord_bias, _, _ = self.table[k]
+        c, sn = np.cos(s.yaw), np.sin(s.yaw)
+        ux = front_tx - (s.x + self.wheelbase_m * c)
+        uy = front_ty - (s.y + self.wheelbase_m * sn)
         turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
-        norm = math.hypot(ux, uy)
-        theta = math.acos(min(max((ux * c + uy * sn) / norm, -1.0), 1.0)) if norm > 0 else 0.0
+        norm = np.hypot(ux, uy)
+        cos_theta = clamp((ux * c + uy * sn) / np.where(norm > 0, norm, 1.0), -1.0, 1.0)
+        theta = np.where(norm > 0, np.arccos(cos_theta), 0.0)
         # cross-track error of the reference point, > 0 when the input lies left of the car
-        cross = -(self.ref_x[k] - s.x) * self.ref_sin[k] + (self.ref_y[k] - s.y) * self.ref_cos[k]
+        cross = -(ref_x - s.x) * ref_sin + (ref_y - s.y) * ref_cos
         limit = self.g.cross_track_limit_m_s
-        self.cross_track_integral_m_s = min(max(self.cross_track_integral_m_s + cross * self.dt_s, -limit), limit)
-        trim = self.g.cross_track_gain_rad_m_s * self.cross_track_integral_m_s
-        return (-theta if turn_direction > 0 else theta) - self.chord_bias[k] + trim
+        memory[CROSS_TRACK_SLOT] = clamp(memory[CROSS_TRACK_SLOT] + cross * self.dt_s, -limit, limit)
+        trim = self.g.cross_track_gain_rad_m_s * memory[CROSS_TRACK_SLOT]
+        return np.where(turn_direction > 0, -theta, theta) - chord_bias + trim
 
-    def command(self, k: int, s: VehicleState) -> Command:
+    def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
+        """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""
         hold = self.hold[k]
-        if hold:
-            self.timing_integral_m_s = 0.0
-        return self.actuation.command(self.steer_rad(k, s), self.drive_force_n(k, s), hold, s.speed)
+        memory[TIMING_SLOT] = np.where(hold, 0.0, memory[TIMING_SLOT])
+        steer_rad, force_n = self.steer_rad(k, s, memory), self.drive_force_n(k, s, memory)
+        return self.actuation.command(steer_rad, force_n, hold, s.speed, memory)

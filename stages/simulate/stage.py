@@ -24,13 +24,8 @@ from stages.simulate.leadin import LeadIn, lead_in_duration_s
 from stages.simulate.presets import VehiclePreset, vehicle_preset
 from stages.simulate.servo import ServoGains
 from stages.simulate.stanley import StanleyGains
-from stages.simulate.simulation import (
-    DEFAULT_CONTROL_RATE_HZ,
-    DEFAULT_LOOKAHEAD_S,
-    DEFAULT_TIMESTEP_S,
-    SimulationOutput,
-    simulate_vehicle,
-)
+from stages.simulate.simulation import DEFAULT_LOOKAHEAD_S, SimulationOutput, simulate_vehicle
+from stages.simulate.world import DEFAULT_CONTROL_RATE_HZ, DEFAULT_TIMESTEP_S
 from stages.trajectory import Trajectory, read_trajectory
 
 STAGE = "simulate"

@@ -9,19 +9,20 @@ front axle includes the curvature, so the heading term is the curvature feed-for
 The speed loop is a PID on the speed error: proportional on it, integral through the along-track
 error (the exact integral of the speed error, without drift), and derivative through the
 reference's acceleration, fed forward with rolling resistance and slope as for the PD servo.
+Like the servo it drives any number of a world's vehicles at once, on arrays with one entry a vehicle.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
-from stages.simulate.actuation import Actuation, Command, along_track_error_m, feedforward_force_n, standstill
-from stages.simulate.presets import VehiclePreset
-from stages.simulate.reference import Reference
-from stages.simulate.vehicle import VehicleState
+from stages.simulate.actuation import Commands, GroupController, along_track_error_m, feedforward_force_n
+from stages.simulate.vehicle import VehicleStates
+from stages.simulate.world import World, WorldVehicle
 
 
 @stage_config
@@ -38,35 +39,40 @@ class StanleyGains:
     """Force per kg per metre of along-track error (the speed error's integral)."""
 
 
-class Stanley:
-    """Stanley steering and a PID speed loop on one reference."""
+class Stanley(GroupController):
+    """Stanley steering and a PID speed loop on the ``vehicles`` (indices) of ``world``.
 
-    def __init__(self, ref: Reference, p: VehiclePreset, lookahead_s: float, gains: StanleyGains = StanleyGains()):
+    The look-ahead only decides how long a stop must last to be held by the brakes.
+    """
+
+    def __init__(self, world: World, vehicles: Sequence[int], lookahead_s: float, gains: StanleyGains = StanleyGains()):
         self.g = gains
-        self.p = p
-        self.ref_x, self.ref_y, self.ref_v = ref.x.tolist(), ref.y.tolist(), ref.speed.tolist()
-        self.ref_cos, self.ref_sin = np.cos(ref.yaw).tolist(), np.sin(ref.yaw).tolist()
-        self.front_x, self.front_y = ref.front_x.tolist(), ref.front_y.tolist()
-        self.front_heading = ref.front_heading.tolist()
-        self.feedforward = feedforward_force_n(ref, p).tolist()
-        # the look-ahead only decides how long a stop must last to be held by the brakes
-        self.hold = standstill(ref, lookahead_s).tolist()
-        self.actuation = Actuation(p, ref.dt_s)
+        super().__init__(world, vehicles, lookahead_s)
 
-    def steer_rad(self, k: int, s: VehicleState) -> float:
-        c, sn = math.cos(s.yaw), math.sin(s.yaw)
-        heading = self.front_heading[k]
-        ex = s.x + self.p.wheelbase_m * c - self.front_x[k]
-        ey = s.y + self.p.wheelbase_m * sn - self.front_y[k]
-        cross_track = -ex * math.sin(heading) + ey * math.cos(heading)  # > 0: car left of path
+    def per_sample(self, vehicle: WorldVehicle) -> np.ndarray:
+        ref = vehicle.reference
+        return np.stack([
+            ref.x, ref.y, ref.speed, np.cos(ref.yaw), np.sin(ref.yaw), ref.front_x, ref.front_y, ref.front_heading,
+            np.cos(ref.front_heading), np.sin(ref.front_heading), feedforward_force_n(ref, vehicle.preset),
+        ])  # fmt: skip
+
+    def steer_rad(self, k: int, s: VehicleStates) -> np.ndarray:
+        _, _, _, _, _, front_x, front_y, heading, heading_cos, heading_sin, _ = self.table[k]
+        c, sn = np.cos(s.yaw), np.sin(s.yaw)
+        ex = s.x + self.wheelbase_m * c - front_x
+        ey = s.y + self.wheelbase_m * sn - front_y
+        cross_track = -ex * heading_sin + ey * heading_cos  # > 0: car left of path
         heading_error = (heading - s.yaw + math.pi) % (2 * math.pi) - math.pi
-        return heading_error - math.atan2(self.g.cross_track_gain * cross_track, abs(s.speed) + self.g.soft_speed_m_s)
-
-    def drive_force_n(self, k: int, s: VehicleState) -> float:
         g = self.g
-        along = along_track_error_m(self.ref_x[k], self.ref_y[k], self.ref_cos[k], self.ref_sin[k], s)
-        feedback = g.speed_gain_1_s * (self.ref_v[k] - s.speed) + g.integral_gain_1_s2 * along
-        return self.feedforward[k] + self.p.mass_kg * feedback
+        return heading_error - np.arctan2(g.cross_track_gain * cross_track, np.abs(s.speed) + g.soft_speed_m_s)
 
-    def command(self, k: int, s: VehicleState) -> Command:
-        return self.actuation.command(self.steer_rad(k, s), self.drive_force_n(k, s), self.hold[k], s.speed)
+    def drive_force_n(self, k: int, s: VehicleStates) -> np.ndarray:
+        g = self.g
+        ref_x, ref_y, ref_v, ref_cos, ref_sin, *_, feedforward = self.table[k]
+        along = along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, s)
+        feedback = g.speed_gain_1_s * (ref_v - s.speed) + g.integral_gain_1_s2 * along
+        return feedforward + self.mass_kg * feedback
+
+    def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
+        """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""
+        return self.actuation.command(self.steer_rad(k, s), self.drive_force_n(k, s), self.hold[k], s.speed, memory)

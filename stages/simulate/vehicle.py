@@ -15,12 +15,16 @@ The body frame of the chassis is the vehicle's reference point: the rear-axle ce
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Sequence
+from typing import NamedTuple
+from xml.sax.saxutils import escape
 
 import mujoco
+import numpy as np
 
-from stages.simulate.ground import GROUND_GEOM, Ground
-from stages.simulate.presets import VehiclePreset
+from stages.scene import ObstacleSpec
+from stages.simulate.ground import Ground
+from stages.simulate.presets import VehiclePreset, preset_array
 
 GRAVITY_M_S2 = 9.81
 CORNERS = ("fl", "fr", "rl", "rr")
@@ -43,6 +47,11 @@ TYRE_SOLREF_S = 0.008
 
 def _f(*values: float) -> str:
     return " ".join(f"{v:.6g}" for v in values)
+
+
+def _attribute(text: str) -> str:
+    """``text`` escaped for an XML attribute value (a name from a scene file)."""
+    return escape(text, {'"': "&quot;"})
 
 
 def _box_inertia(mass: float, lx: float, ly: float, lz: float) -> tuple[float, float, float]:
@@ -153,18 +162,41 @@ def vehicle_mjcf(name: str, p: VehiclePreset, pos: tuple[float, float, float], y
     return body, actuators, excludes
 
 
-def world_mjcf(vehicles: list[tuple[str, VehiclePreset, tuple[float, float, float], float]], ground: Ground, timestep_s: float) -> str:
-    """A complete MJCF world: options, the ground, and each ``(name, preset, pos, yaw)`` vehicle.
+def obstacle_mjcf(o: ObstacleSpec) -> str:
+    """A static obstacle standing on its base: a box, or an upright cylinder of diameter ``size[0]``.
+
+    It belongs to the world body and collides with vehicle shells only.
+    """
+    length, width, height = o.size
+    x, y, z = o.position
+    yaw = math.radians(o.yaw_deg)
+    size = _f(length / 2, width / 2, height / 2) if o.shape == "box" else _f(length / 2, height / 2)
+    return f"""
+    <geom name="obstacle/{_attribute(o.name)}" type="{o.shape}" size="{size}" pos="{_f(x, y, z + height / 2)}"
+          quat="{_f(math.cos(yaw / 2), 0, 0, math.sin(yaw / 2))}" contype="{SHELL_BITS}" conaffinity="{SHELL_BITS}"
+          material="obstacle"/>"""
+
+
+def world_mjcf(
+    vehicles: list[tuple[str, VehiclePreset, tuple[float, float, float], float]],
+    ground: Ground,
+    timestep_s: float,
+    obstacles: Sequence[ObstacleSpec] = (),
+    user_slots: int = 0,
+) -> str:
+    """A complete MJCF world: options, the ground, each ``(name, preset, pos, yaw)`` vehicle, the
+    obstacles, and ``user_slots`` doubles of ``mjData.userdata`` (where the controllers keep their memory).
 
     implicitfast + Newton was 1.4-2.6x faster than Euler + PGS for this model; above ~5 ms the
     contact time constant (clamped to 2 timesteps) lets tyres sink several millimetres. Elliptic
     friction cones with impratio 10 stiffen the tyres' grip against creep: a braked sedan on a 10 %
     slope creeps 2 mm/s instead of 80 mm/s. The sparse Jacobian stepped this car ~10 % faster.
     """
-    parts = [vehicle_mjcf(*v) for v in vehicles]
+    parts = [vehicle_mjcf(_attribute(name), *rest) for name, *rest in vehicles]
     return f"""<mujoco model="reenact">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="{timestep_s:.6g}" integrator="implicitfast" solver="Newton" jacobian="sparse" cone="elliptic" impratio="10"/>
+  <size nuserdata="{user_slots}"/>
   <visual><global offwidth="1280" offheight="720"/></visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" width="512" height="512" rgb1="0.32 0.32 0.34" rgb2="0.36 0.36 0.38"/>
@@ -174,11 +206,13 @@ def world_mjcf(vehicles: list[tuple[str, VehiclePreset, tuple[float, float, floa
     <material name="bumper" rgba="0.15 0.15 0.15 1"/>
     <material name="frame" rgba="0.5 0.5 0.5 1"/>
     <material name="tyre" rgba="0.08 0.08 0.08 1"/>
+    <material name="obstacle" rgba="0.55 0.5 0.45 1"/>
     {ground.mjcf_asset()}
   </asset>
   <worldbody>
     <light pos="0 0 100" dir="0 0 -1" directional="true"/>
     {ground.mjcf_geom(GROUND_BITS, TYRE_BITS, max((v[1].tyre_friction for v in vehicles), default=1.0))}
+    {"".join(obstacle_mjcf(o) for o in obstacles)}
     {"".join(b for b, _, _ in parts)}
   </worldbody>
   <actuator>{"".join(a for _, a, _ in parts)}
@@ -189,15 +223,16 @@ def world_mjcf(vehicles: list[tuple[str, VehiclePreset, tuple[float, float, floa
 """
 
 
-def ackermann_angles(steer_rad: float, wheelbase_m: float, track_m: float) -> tuple[float, float]:
-    """Left and right road-wheel angles whose axes meet on the rear axle for a bicycle angle."""
-    if abs(steer_rad) < 1e-9:
-        return 0.0, 0.0
-    turn_radius = wheelbase_m / math.tan(steer_rad)  # signed: > 0 turning left
-    return (
-        math.atan(wheelbase_m / (turn_radius - track_m / 2)),
-        math.atan(wheelbase_m / (turn_radius + track_m / 2)),
-    )
+def ackermann_angles(steer_rad, wheelbase_m, track_m) -> tuple[np.ndarray, np.ndarray]:
+    """Left and right road-wheel angles whose axes meet on the rear axle for a bicycle angle.
+
+    Element-wise over arrays (one entry a vehicle) or on scalars.
+    """
+    straight = np.abs(steer_rad) < 1e-9
+    turn_radius = wheelbase_m / np.tan(np.where(straight, 1.0, steer_rad))  # signed: > 0 turning left
+    left = np.arctan(wheelbase_m / (turn_radius - track_m / 2))
+    right = np.arctan(wheelbase_m / (turn_radius + track_m / 2))
+    return np.where(straight, 0.0, left), np.where(straight, 0.0, right)
 
 
 def max_bicycle_steer_rad(p: VehiclePreset) -> float:
@@ -205,76 +240,79 @@ def max_bicycle_steer_rad(p: VehiclePreset) -> float:
     return math.atan(p.wheelbase_m / (p.wheelbase_m / math.tan(p.max_steer_rad) + p.track_m / 2))
 
 
-@dataclass
-class VehicleState:
-    """The reference point's pose and motion (world frame, SI units)."""
+class VehicleStates(NamedTuple):
+    """The reference points' pose and motion, one entry a vehicle (world frame, SI units)."""
 
-    x: float
-    y: float
-    z: float
-    yaw: float
-    speed: float
+    x: np.ndarray
+    y: np.ndarray
+    z: np.ndarray
+    yaw: np.ndarray
+    speed: np.ndarray
     """Forward speed (m/s), negative when rolling backwards."""
-    yaw_rate: float
+    yaw_rate: np.ndarray
 
 
-class Vehicle:
-    """A vehicle in a compiled world: reads its state, spawns it, and applies commands."""
+class Fleet:
+    """The vehicles of a compiled world, their joint and actuator addresses gathered into arrays.
 
-    def __init__(self, model: mujoco.MjModel, name: str, preset: VehiclePreset):
-        self.preset = preset
-        self.name = name
-        root = model.joint(f"{name}root")
-        self.qpos_adr = int(root.qposadr[0])
-        self.dof_adr = int(root.dofadr[0])
-        self.spin_dofs = [int(model.joint(f"{name}{c}_spin").dofadr[0]) for c in CORNERS]
-        self.front_spin_dofs = self.spin_dofs[:2]
-        self.steer_act = [model.actuator(f"{name}{c}_steer").id for c in FRONT]
-        self.drive_act = [model.actuator(f"{name}{c}_drive").id for c in FRONT]
+    One row a vehicle: reading every state and applying every command is a few numpy operations,
+    whatever the number of vehicles. ``prefixes`` are the names the vehicles' MJCF was built with.
+    """
+
+    def __init__(self, model: mujoco.MjModel, prefixes: Sequence[str], presets: Sequence[VehiclePreset]):
         self.model = model
-        self.rolling_resistance_nm = rolling_resistance_nm(preset)
-        self.max_steer_rad = max_bicycle_steer_rad(preset)
+        root = [model.joint(f"{name}root") for name in prefixes]
+        self.pose_qpos = np.array([j.qposadr[0] for j in root])[:, None] + np.arange(7)
+        """(n, 7): the free joints' position and orientation quaternion in ``qpos``."""
+        self.root_dofs = np.array([j.dofadr[0] for j in root])[:, None] + np.arange(6)
+        """(n, 6): the free joints' world-frame linear and body-frame angular velocity in ``qvel``."""
+        self.spin_dofs = np.array([[model.joint(f"{name}{c}_spin").dofadr[0] for c in CORNERS] for name in prefixes])
+        self.front_spin_dofs = self.spin_dofs[:, :2]
+        self.steer_act = np.array([[model.actuator(f"{name}{c}_steer").id for c in FRONT] for name in prefixes])
+        self.drive_act = np.array([[model.actuator(f"{name}{c}_drive").id for c in FRONT] for name in prefixes])
+        self.tyre_geoms = np.array([[model.geom(f"{name}{c}_tyre").id for c in CORNERS] for name in prefixes])
+        self.wheelbase_m, self.track_m, self.wheel_radius_m, self.max_drive_nm, self.max_brake_nm = (
+            preset_array(presets, f)
+            for f in ("wheelbase_m", "track_m", "wheel_radius_m", "max_drive_torque_nm", "max_brake_torque_nm")
+        )
+        self.rolling_resistance_nm = preset_array(presets, rolling_resistance_nm)
 
-    def spawn(self, data: mujoco.MjData, x: float, y: float, z: float, yaw: float, speed: float) -> None:
-        """Place the car at a pose moving forward at ``speed``, wheels spinning to match."""
-        a, v = self.qpos_adr, self.dof_adr
-        data.qpos[a : a + 7] = (x, y, z, math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        data.qvel[v : v + 6] = (speed * math.cos(yaw), speed * math.sin(yaw), 0.0, 0.0, 0.0, 0.0)
-        data.qvel[self.spin_dofs] = speed / self.preset.wheel_radius_m
+    def spawn(self, data: mujoco.MjData, x, y, z, yaw, speed, vehicles=slice(None)) -> None:
+        """Place ``vehicles`` (default all) at poses moving forward at ``speed``, wheels spinning to match."""
+        zero = np.zeros_like(yaw)
+        data.qpos[self.pose_qpos[vehicles]] = np.stack([x, y, z, np.cos(yaw / 2), zero, zero, np.sin(yaw / 2)], axis=-1)
+        data.qvel[self.root_dofs[vehicles]] = np.stack(
+            [speed * np.cos(yaw), speed * np.sin(yaw), zero, zero, zero, zero], axis=-1
+        )
+        data.qvel[self.spin_dofs[vehicles]] = np.reshape(speed / self.wheel_radius_m[vehicles], (-1, 1))
 
-    def state(self, data: mujoco.MjData) -> VehicleState:
-        a, v = self.qpos_adr, self.dof_adr
-        qw, qx, qy, qz = data.qpos[a + 3 : a + 7]
-        yaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        vx, vy = data.qvel[v], data.qvel[v + 1]
-        return VehicleState(
-            float(data.qpos[a]), float(data.qpos[a + 1]), float(data.qpos[a + 2]), yaw,
-            float(vx * math.cos(yaw) + vy * math.sin(yaw)), float(data.qvel[v + 5]),
-        )  # fmt: skip
+    def state_array(self, data: mujoco.MjData) -> np.ndarray:
+        """(6, n): the rows of :class:`VehicleStates`."""
+        q = data.qpos[self.pose_qpos].T
+        v = data.qvel[self.root_dofs].T
+        qw, qx, qy, qz = q[3:7]
+        yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        return np.array([q[0], q[1], q[2], yaw, v[0] * np.cos(yaw) + v[1] * np.sin(yaw), v[5]])
 
-    def apply(self, data: mujoco.MjData, steer_rad: float, wheel_torque_nm: float, hold: bool) -> None:
-        """Steer (bicycle angle, split by Ackermann) and drive or brake each front wheel.
+    def states(self, data: mujoco.MjData) -> VehicleStates:
+        return VehicleStates(*self.state_array(data))
+
+    def apply(self, data: mujoco.MjData, steer_rad, wheel_torque_nm, hold) -> None:
+        """Steer (bicycle angles, split by Ackermann) and drive or brake each vehicle's front wheels.
 
         A positive torque drives through the motors; a negative one brakes. A brake is dry
         friction on the wheel's rolling hinge (MuJoCo's joint friction loss, a constraint): it
         opposes rotation up to its torque, stops the wheel and never spins it backwards, so it
-        also holds a standstill without creep (``hold`` applies the full brake).
+        also holds a standstill without creep (``hold`` applies the full brake). The brake is a
+        model parameter, so every control step sets it anew before stepping.
         """
-        p = self.preset
-        left, right = ackermann_angles(steer_rad, p.wheelbase_m, p.track_m)
-        data.ctrl[self.steer_act[0]] = left
-        data.ctrl[self.steer_act[1]] = right
-        drive = 0.0 if hold else min(max(wheel_torque_nm, 0.0), p.max_drive_torque_nm)
-        brake = p.max_brake_torque_nm if hold else min(max(-wheel_torque_nm, 0.0), p.max_brake_torque_nm)
-        data.ctrl[self.drive_act[0]] = drive
-        data.ctrl[self.drive_act[1]] = drive
-        self.model.dof_frictionloss[self.front_spin_dofs] = self.rolling_resistance_nm + brake
-
-
-def compile_world(xml: str) -> tuple[mujoco.MjModel, mujoco.MjData]:
-    """Compile an MJCF string into a model and data, single-threaded."""
-    model = mujoco.MjModel.from_xml_string(xml)
-    return model, mujoco.MjData(model)
+        left, right = ackermann_angles(steer_rad, self.wheelbase_m, self.track_m)
+        data.ctrl[self.steer_act[:, 0]] = left
+        data.ctrl[self.steer_act[:, 1]] = right
+        drive = np.where(hold, 0.0, np.minimum(np.maximum(wheel_torque_nm, 0.0), self.max_drive_nm))
+        brake = np.where(hold, self.max_brake_nm, np.minimum(np.maximum(-wheel_torque_nm, 0.0), self.max_brake_nm))
+        data.ctrl[self.drive_act] = np.reshape(drive, (-1, 1))
+        self.model.dof_frictionloss[self.front_spin_dofs] = np.reshape(self.rolling_resistance_nm + brake, (-1, 1))
 
 
 def wheel_spin_inertia_kg_m2(p: VehiclePreset) -> float:
@@ -284,8 +322,3 @@ def wheel_spin_inertia_kg_m2(p: VehiclePreset) -> float:
 def effective_mass_kg(p: VehiclePreset) -> float:
     """The car's mass plus its four wheels' spin inertia reflected to the contact patch."""
     return p.mass_kg + 4 * wheel_spin_inertia_kg_m2(p) / p.wheel_radius_m**2
-
-
-def ground_geom_id(model: mujoco.MjModel) -> int:
-    return model.geom(GROUND_GEOM).id
-

@@ -1,0 +1,156 @@
+"""A world of vehicles and obstacles compiled once, its clock, and its saved states.
+
+A :class:`World` is built from its vehicles (each a name, a preset and the :class:`Reference` it
+is to follow) and the scene's static obstacles. Its MJCF is written and compiled once; the handles
+of each vehicle's joints and actuators are gathered into arrays (:class:`Fleet`). Everything that
+changes while it runs lives in ``mjData``: the physics and, in ``mjData.userdata``, the
+controllers' memory (MEMORY_SLOTS rows, one entry a vehicle: the rate-limited steering angle and
+the PD servo's two integrators). So :meth:`World.save_state` (``mj_getState`` with
+``mjSTATE_INTEGRATION``) holds all a rollout needs to continue, and a rollout from a saved state
+reproduces the run it was saved from.
+
+The clock counts control steps of ``dt_s`` (a whole number of physics steps) from the earliest
+reference's first sample, and every reference must lie on that grid: inputs that start at the
+same time, or a whole number of control steps apart, do (their lead-ins are whole steps long).
+Before its reference starts a vehicle waits at its first sample; past its end it aims at its last.
+
+The MJCF comes from the string builder of :mod:`vehicle`, which writes values to six digits; the
+results depend on that rounding (at full precision the stage's trajectories move by ~1e-7 m), so a
+move to ``mujoco.MjSpec`` has to keep it or accept new reference results.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from stages.scene import ObstacleSpec
+from stages.simulate.ground import ground_along_path, penetration_by_vehicle_m
+from stages.simulate.presets import VehiclePreset
+from stages.simulate.reference import Reference
+from stages.simulate.vehicle import Fleet, world_mjcf
+
+DEFAULT_TIMESTEP_S = 0.002
+DEFAULT_CONTROL_RATE_HZ = 100.0
+SETTLE_S = 0.3
+"""Suspension settling before the clock starts, with the brakes on, so spawning leaves no bounce."""
+MEMORY_SLOTS = 3
+"""Rows of controller memory per vehicle in ``mjData.userdata``."""
+STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
+"""Everything ``mj_step`` reads: time, positions, velocities, warm start, controls, user data."""
+CLOCK_TOLERANCE_S = 1e-6
+
+
+@dataclass(frozen=True)
+class WorldVehicle:
+    """A vehicle of a world: its name (the prefix ``name/`` of its MJCF elements), preset and reference."""
+
+    name: str
+    preset: VehiclePreset
+    reference: Reference
+
+
+def physics_steps_per_control(timestep_s: float, control_rate_hz: float) -> int:
+    """Physics steps in one control step (at least one)."""
+    return max(1, round(1.0 / (control_rate_hz * timestep_s)))
+
+
+class World:
+    """Vehicles and obstacles in one MuJoCo model, compiled once, on one control clock."""
+
+    def __init__(
+        self,
+        vehicles: Sequence[WorldVehicle],
+        obstacles: Sequence[ObstacleSpec] = (),
+        timestep_s: float = DEFAULT_TIMESTEP_S,
+        control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
+    ):
+        self.vehicles = tuple(vehicles)
+        names = [v.name for v in self.vehicles]
+        if not names or len(set(names)) < len(names):
+            raise ValueError(f"a world needs vehicles of distinct names, not {names}")
+        self.nstep = physics_steps_per_control(timestep_s, control_rate_hz)
+        self.dt_s = self.nstep * timestep_s
+        refs = [v.reference for v in self.vehicles]
+        self.t0_s = float(min(r.t_s[0] for r in refs))
+        self.start_step = np.array([round((r.t_s[0] - self.t0_s) / self.dt_s) for r in refs])
+        for v, k in zip(self.vehicles, self.start_step):
+            off_s = v.reference.t_s[0] - self.t0_s - k * self.dt_s
+            if abs(v.reference.dt_s - self.dt_s) > CLOCK_TOLERANCE_S or abs(off_s) > CLOCK_TOLERANCE_S:
+                raise ValueError(f"vehicle '{v.name}': its reference is off the world's clock of {self.dt_s:g} s steps")
+        self.n_steps = int(max(k + len(r) for k, r in zip(self.start_step, refs)))
+        self.end_step = int(max(k + r.n_input for k, r in zip(self.start_step, refs))) - 1
+        """The last control step of any vehicle's input."""
+        self.ground = ground_along_path(*(np.concatenate([getattr(r, c) for r in refs]) for c in ("x", "y", "z")))
+        poses = [(f"{v.name}/", v.preset, (r.x[0], r.y[0], r.z[0]), float(r.yaw[0])) for v, r in zip(vehicles, refs)]
+        self.mjcf = world_mjcf(poses, self.ground, timestep_s, obstacles, MEMORY_SLOTS * len(refs))
+        self.model = mujoco.MjModel.from_xml_string(self.mjcf)
+        self.fleet = Fleet(self.model, [p[0] for p in poses], [v.preset for v in self.vehicles])
+        self.tyre_vehicle = np.full(self.model.ngeom, -1)
+        """Per geom id, the index of the vehicle whose tyre it is, else -1."""
+        self.tyre_vehicle[self.fleet.tyre_geoms] = np.arange(len(refs))[:, None]
+
+    def __len__(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def end_s(self) -> float:
+        """Time of the last control step of any vehicle's input."""
+        return self.t0_s + self.dt_s * self.end_step
+
+    def step_at(self, t_s: float) -> int:
+        """The control step nearest ``t_s``."""
+        return round((t_s - self.t0_s) / self.dt_s)
+
+    def t_s(self, first_step: int, stop_step: int) -> np.ndarray:
+        """Times of the control steps ``first_step`` up to (not including) ``stop_step``."""
+        return self.t0_s + self.dt_s * np.arange(first_step, stop_step)
+
+    def per_step(self, vehicles: Sequence[int], rows_of: Callable[[WorldVehicle], np.ndarray]) -> np.ndarray:
+        """(n_steps, F, len(vehicles)): ``rows_of(vehicle)`` (F rows over its reference's samples) on the clock."""
+        tables = []
+        for v in vehicles:
+            rows = rows_of(self.vehicles[v])
+            tables.append(rows[:, np.clip(np.arange(self.n_steps) - self.start_step[v], 0, rows.shape[1] - 1)])
+        return np.ascontiguousarray(np.stack(tables, axis=-1).transpose(1, 0, 2))
+
+    def save_state(self, data: mujoco.MjData) -> np.ndarray:
+        state = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
+        mujoco.mj_getState(self.model, data, state, STATE_SPEC)
+        return state
+
+    def load_state(self, data: mujoco.MjData, state: np.ndarray) -> None:
+        mujoco.mj_setState(self.model, data, state, STATE_SPEC)
+
+    def memory(self, data: mujoco.MjData) -> np.ndarray:
+        """(MEMORY_SLOTS, n): the controllers' memory, a view of ``data.userdata``."""
+        return data.userdata.reshape(MEMORY_SLOTS, len(self))
+
+    def penetration_m(self, data: mujoco.MjData) -> np.ndarray:
+        """Per vehicle, its tyres' deepest current penetration into the ground (m)."""
+        return penetration_by_vehicle_m(data, self.tyre_vehicle, len(self))
+
+    def start_state(self, speeds_m_s: Sequence[float]) -> np.ndarray:
+        """The state at the clock's start: every vehicle at its reference's first pose, settled.
+
+        Each car stands SETTLE_S with its brakes on so its suspension takes the load, is put back
+        on its start point at rest, and then moves off at its entry of ``speeds_m_s`` (wheels
+        spinning to match). The controllers' memory starts at zero.
+        """
+        data = mujoco.MjData(self.model)
+        fleet, n = self.fleet, len(self)
+        x, y, z, yaw = (np.array([getattr(v.reference, c)[0] for v in self.vehicles]) for c in ("x", "y", "z", "yaw"))
+        fleet.spawn(data, x, y, z, yaw, np.zeros(n))
+        fleet.apply(data, np.zeros(n), np.zeros(n), np.ones(n, bool))
+        mujoco.mj_step(self.model, data, nstep=max(1, round(SETTLE_S / self.model.opt.timestep)))
+        data.qpos[fleet.pose_qpos[:, 0]] = x
+        data.qpos[fleet.pose_qpos[:, 1]] = y
+        data.qvel[fleet.root_dofs] = 0.0
+        speeds = np.asarray(speeds_m_s, dtype=float)
+        moving = np.flatnonzero(speeds > 0)
+        settled_z = data.qpos[fleet.pose_qpos[moving, 2]]
+        fleet.spawn(data, x[moving], y[moving], settled_z, yaw[moving], speeds[moving], moving)
+        data.time = self.t0_s
+        return self.save_state(data)
