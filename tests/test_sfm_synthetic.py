@@ -1,6 +1,8 @@
 """The sfm stage on tracks projected from known geometry: keyframing, registration, accuracy."""
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -10,6 +12,8 @@ from stages import sfm
 from stages.errors import InputError
 
 pytestmark = pytest.mark.slow  # COLMAP mappings of synthetic drives
+COLMAP_LINE = re.compile(r"^[IWEF]\d{8} \d\d:\d\d:\d\d", re.MULTILINE)
+"""The start of a COLMAP (glog) log line: they belong in sfm/colmap.log.*, never on the terminal."""
 
 
 def run_sfm(run, **overrides):
@@ -49,9 +53,10 @@ def test_a_car_moving_with_the_camera_is_rejected_as_outliers(tmp_path):
     assert error.centre_rms_fraction_of_path < 0.005 and error.rotation_rms_deg < 0.5
 
 
-def test_an_unknown_camera_is_recovered_from_a_field_of_view_guess(tmp_path):
+def test_an_unknown_camera_is_recovered_from_a_field_of_view_guess(tmp_path, capfd):
     run, truth = make_sfm_run(tmp_path, calibrated=False)
     result = run_sfm(run)
+    assert not COLMAP_LINE.search(capfd.readouterr().err)  # the focal's bundle adjustment resets COLMAP's logging
     assert result.camera_refined and result.registered_fraction == 1.0
     import pycolmap
 
@@ -69,9 +74,10 @@ def test_a_camera_that_never_moves_is_an_error(tmp_path):
     assert not (tmp_path / "sfm").exists()
 
 
-def test_candidate_initial_pairs_start_the_drive_and_the_best_supported_model_is_kept(tmp_path):
+def test_candidate_initial_pairs_start_the_drive_and_the_best_supported_model_is_kept(tmp_path, capfd):
     run, truth = make_sfm_run(tmp_path)
     result = run_sfm(run, init_pair_candidates=3)
+    assert not COLMAP_LINE.search(capfd.readouterr().err)  # nor from the worker processes
     pairs = sfm.early_init_pairs(tmp_path / "sfm" / "database.db", sfm.SfmConfig(init_pair_candidates=3))
     assert [i for i, _ in pairs] == [1, 2] and all(j > i + 1 for i, j in pairs)
     assert sfm.model_support({}) == (0, 0)

@@ -10,7 +10,7 @@ import pycolmap
 from tqdm import tqdm
 
 from stages.sfm.config import SfmConfig
-from stages.sfm.logs import colmap_log
+from stages.sfm.logs import colmap_log, option_manager_quieted
 from stages.workers import worker_pool
 
 
@@ -127,4 +127,5 @@ def read_models(out_dir: Path) -> dict[int, pycolmap.Reconstruction]:
 def refine_intrinsics(rec: pycolmap.Reconstruction) -> None:
     """For a camera known only by a field-of-view guess: bundle adjustment with the focal free."""
     options = pycolmap.BundleAdjustmentOptions(refine_focal_length=True, refine_extra_params=False, refine_principal_point=False)
-    pycolmap.bundle_adjustment(rec, options)
+    with option_manager_quieted():
+        pycolmap.bundle_adjustment(rec, options)
