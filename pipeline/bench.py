@@ -18,7 +18,7 @@ from pipeline.config import SCENE_FILE, stage_config_from
 from pipeline.manifest import now_utc, package_versions
 from pipeline.registry import BY_NAME
 from pipeline.runner import prepare_run, run_stage
-from stages.artifacts import Run, atomic_path, write_json
+from stages.artifacts import Run, atomic_path, read_keyframe_poses, write_json
 from stages.errors import InputError
 from pipeline.evaluation import fuse as fuse_bench
 from stages.gps import read_gps
@@ -78,7 +78,7 @@ def bench_sfm(clip: Path, run: Run) -> dict:
         config = BY_NAME["sfm"].config(matcher=matcher, mapper=mapper)
         run_stage(run, BY_NAME["sfm"], config, True, lambda line: None)
         stats = run.read_json("sfm", "stats.json")
-        error = pose_errors(run.read_table("sfm", "poses.csv"), truth)
+        error = pose_errors(read_keyframe_poses(run), truth)
         figures[f"{matcher}_{mapper}"] = {
             "keyframes": stats["keyframes"],
             "registered_fraction": stats["registered_fraction"],

@@ -13,7 +13,7 @@ import shutil
 import tempfile
 import zipfile
 from contextlib import contextmanager
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, dataclass, fields, is_dataclass
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Mapping, Sequence
 
@@ -254,3 +254,126 @@ class Run:
             raise InputError(path, "missing; start the run with 'reenact run CLIP_OR_SCENE'")
         with _damaged_artifact(path, "start the run again with 'reenact run CLIP_OR_SCENE'"):
             return load_scene_json(path)
+
+
+# -- the artifacts stages hand each other: one typed reader and writer each --------------------
+def _columns(table: Table, path: Path, names: Iterable[str]) -> None:
+    from stages.errors import InputError
+
+    missing = sorted(set(names) - set(table))
+    if missing:
+        raise InputError(path, f"missing column(s) {missing}; re-run the stage that wrote it")
+
+
+def write_frame_times(run: Run, t_s: np.ndarray) -> None:
+    """``ingest/frames.csv``: every frame's presentation time, seconds from the first."""
+    run.write_table("ingest", "frames.csv", {"frame": np.arange(len(t_s)), "t_s": t_s})
+
+
+def read_frame_times(run: Run) -> np.ndarray:
+    table = run.read_table("ingest", "frames.csv")
+    _columns(table, run.path("ingest", "frames.csv"), ("t_s",))
+    return table["t_s"]
+
+
+@dataclass(frozen=True)
+class CameraRecord:
+    """``ingest/camera.json``: the camera file resolved. Intrinsics are pixels in OpenCV's
+    convention; a GPS-only run has no image (width 0) but a mount and maybe an antenna."""
+
+    calibrated: bool
+    vehicle_from_cam: np.ndarray
+    """4x4 pose of the camera (OpenCV axes) in the vehicle frame."""
+    gps_antenna_m: np.ndarray | None
+    model: str = "PINHOLE"
+    width: int = 0
+    height: int = 0
+    fx: float = float("nan")
+    fy: float = float("nan")
+    cx: float = float("nan")
+    cy: float = float("nan")
+    distortion: tuple[float, ...] = ()
+    hood_mask_rows: int = 0
+
+
+def write_camera(run: Run, record: Mapping[str, Any]) -> None:
+    """The camera file's fields as resolved by ingest (a superset of :class:`CameraRecord`)."""
+    run.write_json("ingest", "camera.json", record)
+
+
+def read_camera(run: Run) -> CameraRecord:
+    data = run.read_json("ingest", "camera.json")
+    with _damaged_artifact(run.path("ingest", "camera.json")):
+        antenna = data.get("gps_antenna_m")
+        known = {f: data[f] for f in ("model", "width", "height", "fx", "fy", "cx", "cy", "hood_mask_rows") if f in data}
+        return CameraRecord(
+            calibrated=bool(data["calibrated"]),
+            vehicle_from_cam=np.asarray(data["vehicle_from_cam"], float).reshape(4, 4),
+            gps_antenna_m=None if antenna is None else np.asarray(antenna, float).reshape(3),
+            distortion=tuple(data.get("distortion", ())),
+            **known,
+        )
+
+
+GPS_COLUMNS = ("t_s", "lat", "lon", "alt", "e", "n", "u", "hdop", "fix", "speed", "course")
+"""``ingest/gps.csv``: video time, WGS84 degrees and metres, ENU metres, HDOP, fix quality, speed
+over ground (m/s) and course (degrees clockwise from north); NaN where the log gives none."""
+
+
+def write_gps_table(run: Run, table: Mapping[str, np.ndarray]) -> None:
+    run.write_table("ingest", "gps.csv", {c: table[c] for c in GPS_COLUMNS})
+
+
+def read_gps_table(run: Run) -> Table:
+    table = run.read_table("ingest", "gps.csv")
+    _columns(table, run.path("ingest", "gps.csv"), GPS_COLUMNS)
+    return table
+
+
+@dataclass(frozen=True)
+class KeyframePoses:
+    """``sfm/poses.csv``: each registered keyframe's ``cam_from_world`` (COLMAP's convention,
+    OpenCV camera axes) in its model's frame, as COLMAP's quaternion and translation."""
+
+    frame: np.ndarray
+    t_s: np.ndarray
+    model: np.ndarray
+    q_wxyz: np.ndarray
+    """(k, 4) unit quaternions, scalar first."""
+    translation: np.ndarray
+    """(k, 3) in model units."""
+
+    @property
+    def cam_from_world(self) -> np.ndarray:
+        from stages.geometry import pose_from_quaternion
+
+        return pose_from_quaternion(self.q_wxyz, self.translation)
+
+    def of_model(self, model: int) -> "KeyframePoses":
+        keep = self.model == model
+        return KeyframePoses(*(getattr(self, f.name)[keep] for f in fields(self)))
+
+    @classmethod
+    def concatenate(cls, parts: Sequence["KeyframePoses"]) -> "KeyframePoses":
+        return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)))
+
+
+POSE_COLUMNS = ("frame", "t_s", "model", "qw", "qx", "qy", "qz", "tx", "ty", "tz")
+
+
+def write_keyframe_poses(run: Run, poses: KeyframePoses) -> None:
+    columns = (poses.frame, poses.t_s, poses.model, *np.reshape(poses.q_wxyz, (-1, 4)).T, *np.reshape(poses.translation, (-1, 3)).T)
+    run.write_table("sfm", "poses.csv", dict(zip(POSE_COLUMNS, columns)))
+
+
+def read_keyframe_poses(run: Run) -> KeyframePoses:
+    table = run.read_table("sfm", "poses.csv")
+    _columns(table, run.path("sfm", "poses.csv"), POSE_COLUMNS[3:] + ("t_s",))
+    n = len(table["t_s"])
+    return KeyframePoses(
+        frame=table["frame"].astype(int) if "frame" in table else np.full(n, -1),
+        t_s=table["t_s"],
+        model=table["model"].astype(int) if "model" in table else np.zeros(n, int),
+        q_wxyz=np.column_stack([table[c] for c in ("qw", "qx", "qy", "qz")]).reshape(n, 4),
+        translation=np.column_stack([table[c] for c in ("tx", "ty", "tz")]).reshape(n, 3),
+    )

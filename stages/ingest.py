@@ -12,7 +12,7 @@ from typing import Literal
 import numpy as np
 from pydantic import NonNegativeFloat, TypeAdapter
 
-from stages.artifacts import Run
+from stages.artifacts import Run, write_camera, write_frame_times, write_gps_table
 from stages.camera import CameraSpec, Mount
 from stages.config import Fraction, load_yaml, stage_config, validate_record
 from stages.errors import InputError
@@ -165,17 +165,16 @@ def run(run: Run, cfg: IngestConfig) -> IngestResult:
     e, n, u = frame.to_enu(fixes.lat, fixes.lon, alt)
 
     frames_t = video.t_s if video else np.zeros(0)
-    run.write_table(STAGE, "frames.csv", {"frame": np.arange(len(frames_t)), "t_s": frames_t})
-    run.write_table(
-        STAGE,
-        "gps.csv",
+    write_frame_times(run, frames_t)
+    write_gps_table(
+        run,
         {
             "t_s": t_s, "lat": fixes.lat, "lon": fixes.lon, "alt": fixes.alt, "e": e, "n": n, "u": u,
             "hdop": fixes.hdop, "fix": fixes.fix.astype(int), "speed": fixes.speed, "course": fixes.course,
         },
     )  # fmt: skip
     run.write_json(STAGE, "origin.json", {"lat": frame.lat, "lon": frame.lon, "alt": frame.alt, "source": "scene" if scene.origin else "first_fix"})
-    run.write_json(STAGE, "camera.json", camera_record(camera))
+    write_camera(run, camera_record(camera))
     return IngestResult(
         frames=len(frames_t),
         frames_declared=video.frames_declared if video else 0,

@@ -21,7 +21,7 @@ import numpy as np
 from pydantic import Field, NonNegativeInt, PositiveFloat, PositiveInt
 from scipy.spatial import cKDTree
 
-from stages.artifacts import Run
+from stages.artifacts import Run, read_camera, read_frame_times
 from stages.config import Fraction, stage_config
 from stages.errors import InputError
 from stages.video import iter_frames
@@ -208,12 +208,11 @@ def observation_steps(track_id: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.
 
 def run(run: Run, cfg: TrackConfig) -> TrackResult:
     scene = run.scene()
-    camera = run.read_json("ingest", "camera.json")
-    frames_t = run.read_table("ingest", "frames.csv")["t_s"]
+    camera = read_camera(run)
+    frames_t = read_frame_times(run)
     if scene.video is None:
         raise InputError(run.root / Run.SCENE, "the scene has no video to track")
-    width, height = int(camera["width"]), int(camera["height"])
-    tracker = KltTracker(cfg, width, height, int(camera.get("hood_mask_rows", 0)))
+    tracker = KltTracker(cfg, camera.width, camera.height, camera.hood_mask_rows)
     ids, frames, xs, ys, flow, counts = [], [], [], [], [], []
     start = time.perf_counter()
     klt_s = 0.0

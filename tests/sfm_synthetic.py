@@ -3,8 +3,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from stages.artifacts import Run, write_json
-from stages.camera import Mount
+from stages.artifacts import Run, write_camera, write_frame_times, write_json
+from stages.camera import CameraSpec, Mount
+from stages.ingest import camera_record
 from stages.geometry import invert, pose, rotation_z, transform_points
 
 WIDTH, HEIGHT, FX = 640, 360, 400.0
@@ -69,11 +70,9 @@ def make_sfm_run(root, frames=90, stop=None, moving_car=False, calibrated=True, 
         x, y = np.concatenate([x, *cx]), np.concatenate([y, *cy])
     run = Run(root)
     write_json(root / Run.SCENE, {"name": "synthetic"})
-    focal = FX if calibrated else None
-    write_json(root / "ingest" / "camera.json", {
-        "model": "PINHOLE", "width": WIDTH, "height": HEIGHT, "fx": focal or 1.15 * FX, "fy": focal or 1.15 * FX,
-        "cx": (WIDTH - 1) / 2, "cy": (HEIGHT - 1) / 2, "distortion": [], "calibrated": calibrated,
-    })  # fmt: skip
-    run.write_table("ingest", "frames.csv", {"frame": np.arange(frames), "t_s": t})
+    guess = {"fx": FX} if calibrated else {"hfov_deg": float(np.degrees(2 * np.arctan(WIDTH / 2 / (1.15 * FX))))}
+    camera = CameraSpec(width=WIDTH, height=HEIGHT, model="PINHOLE", cx=(WIDTH - 1) / 2, cy=(HEIGHT - 1) / 2, **guess)
+    write_camera(run, camera_record(camera))
+    write_frame_times(run, t)
     run.write_npz("track", "tracks.npz", track_id=track_id, frame=frame.astype(np.int32), x=x.astype(np.float32), y=y.astype(np.float32))
     return run, world_from_cam

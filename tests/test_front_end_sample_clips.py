@@ -7,6 +7,7 @@ import pytest
 from conftest import sample_clip_dirs
 from pipeline.evaluation.ground_truth import camera_truth, vehicle_truth
 from pipeline.evaluation.poses import pose_errors
+from stages.artifacts import read_keyframe_poses
 from stages.track import TrackConfig
 
 pytestmark = pytest.mark.slow  # the front end on every sample clip
@@ -49,7 +50,7 @@ def test_sfm_poses_match_the_camera_ground_truth(pipeline_run, request):
     clip, run = pipeline_run
     if clip.name in KNOWN_SFM_FAILURES:
         request.applymarker(pytest.mark.xfail(reason=KNOWN_SFM_FAILURES[clip.name], strict=True))
-    error = pose_errors(run.read_table("sfm", "poses.csv"), camera_truth(clip).world_from_cam)
+    error = pose_errors(read_keyframe_poses(run), camera_truth(clip).world_from_cam)
     assert error.centre_rms_fraction_of_path <= 0.005
     assert error.rotation_rms_deg <= 0.5
 

@@ -12,10 +12,11 @@ import pytest
 from sample_videos.clipgen.clips import CLIPS, build_clip
 from pipeline.evaluation import trajectory as metrics
 from stages import geometry
-from stages.artifacts import Run, read_json
+from stages.artifacts import Run, read_json, write_camera
 from stages.errors import InputError
 from stages.fuse import FuseConfig, run as fuse
 from stages.fuse.synthetic import SfmFaults, write_synthetic_sfm
+from stages.ingest import camera_record
 
 SAMPLE_CLIPS = [c for c in ("intersection", "rear_end", "curvy_road") if c in CLIPS]
 
@@ -35,7 +36,7 @@ def write_ingest(run: Run, clip, time_sync="video_start_utc", shift_s=0.0, drop=
                "hdop": f.hdop, "fix": np.ones(len(f), int), "speed": f.speed_m_s, "course": f.course_deg}  # fmt: skip
     run.write_table("ingest", "gps.csv", {k: v[keep] for k, v in columns.items()})
     run.write_json("ingest", "origin.json", {"lat": clip.origin.lat, "lon": clip.origin.lon, "alt": clip.origin.alt})
-    run.write_json("ingest", "camera.json", {**clip.camera, "vehicle_from_cam": clip.camera_spec().mount.vehicle_from_cam()})
+    write_camera(run, camera_record(clip.camera_spec()))
     run.write_json("ingest", "stats.json", {"time_sync": time_sync})
 
 

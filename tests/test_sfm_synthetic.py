@@ -9,6 +9,7 @@ import pytest
 from sfm_synthetic import make_sfm_run
 from pipeline.evaluation.poses import pose_errors
 from stages import sfm
+from stages.artifacts import read_keyframe_poses
 from stages.errors import InputError
 
 pytestmark = pytest.mark.slow  # COLMAP mappings of synthetic drives
@@ -22,7 +23,7 @@ def run_sfm(run, **overrides):
 
 
 def errors(run, truth):
-    return pose_errors(run.read_table("sfm", "poses.csv"), truth)
+    return pose_errors(read_keyframe_poses(run), truth)
 
 
 @pytest.mark.parametrize("mapper", ["incremental", "global"])

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import shutil
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import numpy as np
 
 from pipeline.evaluation import trajectory as metrics
-from stages.artifacts import Run
+from stages.artifacts import Run, read_camera, read_gps_table, write_gps_table
 from stages.fuse import FuseConfig, run as fuse
 from stages.fuse.export import TRAJECTORY_COLUMNS, output_table
 from stages.fuse.motion import sfm_coverage
@@ -47,12 +47,11 @@ def _errors(table: dict, truth: dict) -> dict:
 
 def time_sync_error(run: Run, root: Path, cfg: FuseConfig) -> tuple[float, float | None]:
     """Estimated minus true GPS clock offset (s) and the estimate's sigma, with the GPS of ``run``
-    shifted by KNOWN_SHIFT_S and the clock declared unknown."""
+    shifted by KNOWN_SHIFT_S and the offset estimated whatever the scene gave."""
     shifted = _copy_stages(run, root, ("ingest", "track", "sfm"))
-    gps = shifted.read_table("ingest", "gps.csv")
-    shifted.write_table("ingest", "gps.csv", {**gps, "t_s": gps["t_s"] + KNOWN_SHIFT_S})
-    shifted.write_json("ingest", "stats.json", {**shifted.read_json("ingest", "stats.json"), "time_sync": "assumed"})
-    sync = prepare(shifted, cfg).sync
+    gps = read_gps_table(shifted)
+    write_gps_table(shifted, {**gps, "t_s": gps["t_s"] + KNOWN_SHIFT_S})
+    sync = prepare(shifted, replace(cfg, gps_clock="estimate")).sync
     return sync.offset_s + KNOWN_SHIFT_S, sync.sigma_s
 
 
@@ -67,7 +66,7 @@ def bench(clip_dir: Path, run: Run) -> dict:
     source = "real" if sfm_run.has("sfm", "poses.csv") else "synthetic"
     if source == "synthetic":
         camera = camera_truth(clip_dir)
-        vehicle_from_cam = np.asarray(sfm_run.read_json("ingest", "camera.json")["vehicle_from_cam"])
+        vehicle_from_cam = read_camera(sfm_run).vehicle_from_cam
         write_synthetic_sfm(sfm_run, camera.t_s, camera.world_from_cam, vehicle_from_cam, SfmFaults(), seed=1)
     fuse(gps_run, cfg)
     started = time.perf_counter()

@@ -6,7 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stages.geometry import invert, pose_from_quaternion, umeyama
+from stages.artifacts import KeyframePoses
+from stages.geometry import invert, umeyama
 
 
 @dataclass
@@ -20,17 +21,16 @@ class PoseErrors:
     scale: float
 
 
-def pose_errors(poses: dict[str, np.ndarray], world_from_cam_true: np.ndarray, model: int = 0) -> PoseErrors:
+def pose_errors(poses: KeyframePoses, world_from_cam_true: np.ndarray, model: int = 0) -> PoseErrors:
     """Camera-centre and rotation errors of one model's poses against true world_from_cam poses.
 
     Centres are aligned by a similarity (Umeyama); the rotation error is measured after the
     best global rotation between estimated and true orientations (their chordal mean), because
     a near-straight path leaves the centre alignment's roll about the path poorly determined.
     """
-    keep = poses["model"] == model
-    frames = poses["frame"][keep].astype(int)
-    quat = np.column_stack([poses[k][keep] for k in ("qw", "qx", "qy", "qz")])
-    world_from_cam = invert(pose_from_quaternion(quat, np.column_stack([poses[k][keep] for k in ("tx", "ty", "tz")])))
+    mine = poses.of_model(model)
+    frames = mine.frame
+    world_from_cam = invert(mine.cam_from_world)
     true = world_from_cam_true[frames]
     scale, rotation, translation = umeyama(world_from_cam[:, :3, 3], true[:, :3, 3])
     centres = scale * world_from_cam[:, :3, 3] @ rotation.T + translation

@@ -3,7 +3,7 @@ written as fuse/stats.json, with one ModelStats per SfM model used)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated
+from typing import Annotated, Literal
 
 from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt
 
@@ -15,6 +15,10 @@ OFFSET_GRID_POINTS = (5, 100_000)
 
 @stage_config
 class FuseConfig:
+    gps_clock: Literal["as_ingested", "estimate"] = "as_ingested"
+    """``as_ingested``: the GPS clock offset the scene gave (video_start_utc or time_offset_s) is
+    trusted, and estimated only where it gave none; ``estimate``: always matched on the SfM
+    motion, e.g. to check a camera clock one doubts."""
     gps_uere_m: PositiveFloat = 2.0
     """Initial per-axis horizontal GPS sigma at HDOP 1; re-estimated from the residuals."""
     huber_k: PositiveFloat = 1.345

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stages import geometry
-from stages.artifacts import Run
+from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses
 from stages.errors import InputError
 
 
@@ -81,7 +81,7 @@ class FuseInputs:
 
 
 def read_gps(run: Run) -> Gps:
-    table = run.read_table("ingest", "gps.csv")
+    table = read_gps_table(run)
     path = run.path("ingest", "gps.csv")
     enu = np.column_stack([table["e"], table["n"], table["u"]])
     good = np.isfinite(enu).all(axis=1) & np.isfinite(table["t_s"]) & (np.nan_to_num(table["fix"], nan=1) > 0)
@@ -96,10 +96,9 @@ def read_gps(run: Run) -> Gps:
 
 
 def read_rig(run: Run) -> Rig:
-    camera = run.read_json("ingest", "camera.json")
-    vehicle_from_cam = np.asarray(camera["vehicle_from_cam"], float)
-    antenna = camera.get("gps_antenna_m")
-    return Rig(vehicle_from_cam, vehicle_from_cam[:3, 3].copy() if antenna is None else np.asarray(antenna, float))
+    camera = read_camera(run)
+    antenna = camera.gps_antenna_m
+    return Rig(camera.vehicle_from_cam, camera.vehicle_from_cam[:3, 3].copy() if antenna is None else antenna)
 
 
 def read_flow(run: Run) -> dict | None:
@@ -124,28 +123,19 @@ def read_models(run: Run) -> list[SfmModel]:
     """The SfM models of ``sfm/poses.csv`` (cam_from_world per keyframe), largest first."""
     if not run.has("sfm", "poses.csv"):
         return []
-    path = run.path("sfm", "poses.csv")
-    table = run.read_table("sfm", "poses.csv")
-    need = {"t_s", "qw", "qx", "qy", "qz", "tx", "ty", "tz"}
-    if need - set(table):
-        raise InputError(path, f"missing column(s) {sorted(need - set(table))}")
-    model_ids = table["model"].astype(int) if "model" in table else np.zeros(len(table["t_s"]), int)
-    cam_from_world = geometry.pose_from_quaternion(
-        np.column_stack([table[c] for c in ("qw", "qx", "qy", "qz")]),
-        np.column_stack([table[c] for c in ("tx", "ty", "tz")]),
-    )
-    world_from_cam = geometry.invert(cam_from_world)
+    poses = read_keyframe_poses(run)
+    world_from_cam = geometry.invert(poses.cam_from_world)
     models = []
-    for model_id in np.unique(model_ids):
-        rows = np.flatnonzero(model_ids == model_id)
-        rows = rows[np.argsort(table["t_s"][rows], kind="stable")]
+    for model_id in np.unique(poses.model):
+        rows = np.flatnonzero(poses.model == model_id)
+        rows = rows[np.argsort(poses.t_s[rows], kind="stable")]
         if len(rows) >= 2:
-            models.append(SfmModel(int(model_id), table["t_s"][rows], world_from_cam[rows], read_points(run, int(model_id))))
+            models.append(SfmModel(int(model_id), poses.t_s[rows], world_from_cam[rows], read_points(run, int(model_id))))
     return sorted(models, key=lambda m: -len(m.t_s))
 
 
 def read_inputs(run: Run) -> FuseInputs:
-    frames = run.read_table("ingest", "frames.csv")["t_s"]
+    frames = read_frame_times(run)
     stats = run.read_json("ingest", "stats.json") if run.has("ingest", "stats.json") else {}
     return FuseInputs(
         frame_t_s=frames,

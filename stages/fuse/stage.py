@@ -33,7 +33,7 @@ VERTICAL_UERE_RATIO = 2.0
 
 def sync_clock(inputs: FuseInputs, metric: list[tuple[SfmModel, np.ndarray]], cfg: FuseConfig) -> timesync.TimeSync:
     """The GPS clock offset: as ingest gave it, or matched on the largest metric model (timesync.py)."""
-    if inputs.time_sync != "assumed":
+    if inputs.time_sync != "assumed" and cfg.gps_clock == "as_ingested":
         return timesync.TimeSync(0.0, 0.0, "given")
     if not metric:
         return timesync.TimeSync(0.0, None, "not_estimable")

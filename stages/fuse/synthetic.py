@@ -11,7 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stages import geometry
-from stages.artifacts import Run
+from stages.artifacts import KeyframePoses, Run, write_keyframe_poses
 from stages.spans import true_runs
 
 
@@ -128,10 +128,7 @@ def write_synthetic_sfm(run: Run, frame_t_s, true_world_from_cam, vehicle_from_c
         write_model(run, model_id, model_from_world(points))
         cfw = geometry.invert(model_wfc)
         q = Rotation.from_matrix(cfw[:, :3, :3]).as_quat(scalar_first=True)
-        rows.append({"frame": idx, "t_s": frame_t_s[idx], "model": np.full(len(idx), model_id),
-                     **{c: q[:, i] for i, c in enumerate(("qw", "qx", "qy", "qz"))},
-                     **{c: cfw[:, i, 3] for i, c in enumerate(("tx", "ty", "tz"))}})  # fmt: skip
+        rows.append(KeyframePoses(idx, frame_t_s[idx], np.full(len(idx), model_id), q, cfw[:, :3, 3]))
         truth[model_id] = {"units_per_m": s, "keyframes": len(idx)}
-    table = {c: np.concatenate([r[c] for r in rows]) for c in rows[0]}
-    run.write_table("sfm", "poses.csv", table)
+    write_keyframe_poses(run, KeyframePoses.concatenate(rows))
     return truth
