@@ -7,6 +7,7 @@ from pathlib import Path
 import numpy as np
 import pycolmap
 
+from stages.artifacts import CameraRecord
 from stages.sfm.config import SfmConfig
 from stages.sfm.keyframes import TrackTable
 
@@ -14,15 +15,14 @@ from stages.sfm.keyframes import TrackTable
 COLMAP_FROM_OPENCV_PX = 0.5
 
 
-def colmap_camera(camera: dict) -> pycolmap.Camera:
+def colmap_camera(camera: CameraRecord) -> pycolmap.Camera:
     """The camera file as a COLMAP camera (params in COLMAP's order for the model)."""
-    fx, fy, cx, cy = camera["fx"], camera["fy"], camera["cx"] + COLMAP_FROM_OPENCV_PX, camera["cy"] + COLMAP_FROM_OPENCV_PX
-    model = camera["model"]
-    focal = [fx] if model.startswith("SIMPLE") or model == "RADIAL" else [fx, fy]
-    params = focal + [cx, cy] + list(camera["distortion"])
+    cx, cy = camera.cx + COLMAP_FROM_OPENCV_PX, camera.cy + COLMAP_FROM_OPENCV_PX
+    focal = [camera.fx] if camera.model.startswith("SIMPLE") or camera.model == "RADIAL" else [camera.fx, camera.fy]
+    params = focal + [cx, cy] + list(camera.distortion)
     return pycolmap.Camera(
-        camera_id=1, model=model, width=camera["width"], height=camera["height"], params=params,
-        has_prior_focal_length=bool(camera["calibrated"]),
+        camera_id=1, model=camera.model, width=camera.width, height=camera.height, params=params,
+        has_prior_focal_length=camera.calibrated,
     )  # fmt: skip
 
 

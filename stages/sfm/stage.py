@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pycolmap
 
-from stages.artifacts import Run
+from stages.artifacts import KeyframePoses, Run, read_camera, read_frame_times, write_keyframe_poses
 from stages.errors import InputError
 from stages.sfm.config import SfmConfig
 from stages.sfm.database import colmap_camera, image_name, inlier_ratio, write_klt_matches
@@ -53,18 +53,17 @@ class SfmResult:
     """The focal length was refined because the camera file gave only a field-of-view guess."""
 
 
-def pose_rows(models: list[pycolmap.Reconstruction], frame_of: dict[str, int], frames_t: np.ndarray) -> dict[str, list]:
-    rows: dict[str, list] = {k: [] for k in ("frame", "t_s", "model", "qw", "qx", "qy", "qz", "tx", "ty", "tz")}
+def keyframe_poses(models: list[pycolmap.Reconstruction], frame_of: dict[str, int], frames_t: np.ndarray) -> KeyframePoses:
+    """Every registered keyframe's cam_from_world, model by model (largest first), in frame order."""
+    rows = []
     for model_id, rec in enumerate(models):
         for image in sorted(rec.images.values(), key=lambda im: frame_of[im.name]):
-            if not image.has_pose:
-                continue
-            pose = image.cam_from_world()
-            qx, qy, qz, qw = pose.rotation.quat
-            frame = frame_of[image.name]
-            for key, value in zip(rows, (frame, frames_t[frame], model_id, qw, qx, qy, qz, *pose.translation)):
-                rows[key].append(value)
-    return rows
+            if image.has_pose:
+                pose = image.cam_from_world()
+                qx, qy, qz, qw = pose.rotation.quat
+                rows.append((frame_of[image.name], model_id, (qw, qx, qy, qz), pose.translation))
+    frame, model, q_wxyz, translation = (np.array(c) for c in zip(*rows)) if rows else (np.zeros(0, int),) * 4
+    return KeyframePoses(frame, frames_t[frame], model, np.reshape(q_wxyz, (-1, 4)), np.reshape(translation, (-1, 3)))
 
 
 def run(run: Run, cfg: SfmConfig) -> SfmResult:
@@ -73,8 +72,8 @@ def run(run: Run, cfg: SfmConfig) -> SfmResult:
 
 
 def _run(run: Run, cfg: SfmConfig) -> SfmResult:
-    camera_file = run.read_json("ingest", "camera.json")
-    frames_t = run.read_table("ingest", "frames.csv")["t_s"]
+    camera_file = read_camera(run)
+    frames_t = read_frame_times(run)
     tracks = TrackTable.from_npz(run.read_npz("track", "tracks.npz"), len(frames_t))
     keyframes = select_keyframes(tracks, len(frames_t), cfg)
     if len(keyframes) < 3:
@@ -97,7 +96,7 @@ def _run(run: Run, cfg: SfmConfig) -> SfmResult:
     with run.progress(None, len(keyframes), f"sfm: {cfg.mapper} mapping") as bar:
         found = map_database(db_path, image_dir, out / "mapper", cfg, bar, out / "colmap.log")
     models = sorted(found.values(), key=lambda r: r.num_reg_images(), reverse=True)
-    if not camera_file["calibrated"]:
+    if not camera_file.calibrated:
         for rec in models:
             refine_intrinsics(rec)
     mapping_s = time.perf_counter() - start
@@ -106,7 +105,7 @@ def _run(run: Run, cfg: SfmConfig) -> SfmResult:
         (out / "model" / str(model_id)).mkdir(parents=True, exist_ok=True)
         rec.write(str(out / "model" / str(model_id)))
     frame_of = {image_name(k): k for k in keyframes}
-    run.write_table(STAGE, "poses.csv", pose_rows(models, frame_of, frames_t))
+    write_keyframe_poses(run, keyframe_poses(models, frame_of, frames_t))
     ratio, verified = inlier_ratio(db_path)
     registered = models[0].num_reg_images() if models else 0
     return SfmResult(
@@ -124,5 +123,5 @@ def _run(run: Run, cfg: SfmConfig) -> SfmResult:
         matching_s=matching_s,
         mapping_s=mapping_s,
         seconds_per_keyframe=(matching_s + mapping_s) / len(keyframes),
-        camera_refined=not camera_file["calibrated"],
+        camera_refined=not camera_file.calibrated,
     )
