@@ -20,6 +20,8 @@ from typing import Any, Iterable, Iterator, Mapping, Sequence
 import numpy as np
 from tqdm import tqdm
 
+from stages.columns import Columns
+
 Table = dict[str, np.ndarray]
 """A table is a mapping of column name to a 1-D array (numeric, or str for text columns)."""
 
@@ -331,7 +333,7 @@ def read_gps_table(run: Run) -> Table:
 
 
 @dataclass(frozen=True)
-class KeyframePoses:
+class KeyframePoses(Columns):
     """``sfm/poses.csv``: each registered keyframe's ``cam_from_world`` (COLMAP's convention,
     OpenCV camera axes) in its model's frame, as COLMAP's quaternion and translation."""
 
@@ -350,8 +352,7 @@ class KeyframePoses:
         return pose_from_quaternion(self.q_wxyz, self.translation)
 
     def of_model(self, model: int) -> "KeyframePoses":
-        keep = self.model == model
-        return KeyframePoses(*(getattr(self, f.name)[keep] for f in fields(self)))
+        return self.take(self.model == model)
 
     @classmethod
     def concatenate(cls, parts: Sequence["KeyframePoses"]) -> "KeyframePoses":

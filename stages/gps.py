@@ -17,6 +17,7 @@ import numpy as np
 import pynmea2
 
 from stages.artifacts import read_table
+from stages.columns import Columns
 from stages.config import ALTITUDE_RANGE_M
 from stages.errors import InputError
 
@@ -47,7 +48,7 @@ class GpsFaults:
 
 
 @dataclass
-class GpsFixes:
+class GpsFixes(Columns):
     """Fixes in time order. ``utc_s`` is POSIX seconds; NaN marks a value the log did not give."""
 
     utc_s: np.ndarray
@@ -63,11 +64,6 @@ class GpsFixes:
     course: np.ndarray
     """Course over ground (degrees clockwise from true north)."""
 
-    def __len__(self) -> int:
-        return len(self.utc_s)
-
-    def take(self, index: np.ndarray) -> "GpsFixes":
-        return GpsFixes(*(getattr(self, f.name)[index] for f in fields(self)))
 
 
 @dataclass

@@ -238,9 +238,9 @@ def run(run: Run, cfg: TrackConfig) -> TrackResult:
     track_id, frame = np.concatenate(ids), np.concatenate(frames)
     x, y = np.concatenate(xs), np.concatenate(ys)
     scene_flow = np.nan_to_num(np.asarray(flow))
-    hood_detected = detect_hood_rows(frame, track_id, y, observation_steps(track_id, x, y), scene_flow, cfg, height)
-    hood_rows = max(int(camera.get("hood_mask_rows", 0)), hood_detected)
-    keep = y < height - hood_rows
+    hood_detected = detect_hood_rows(frame, track_id, y, observation_steps(track_id, x, y), scene_flow, cfg, camera.height)
+    hood_rows = max(camera.hood_mask_rows, hood_detected)
+    keep = y < camera.height - hood_rows
     track_id, frame, x, y = track_id[keep], frame[keep], x[keep], y[keep]
     lengths = np.bincount(np.unique(track_id, return_inverse=True)[1])
     run.write_npz(STAGE, "tracks.npz", track_id=track_id.astype(np.int64), frame=frame, x=x, y=y)

@@ -10,12 +10,13 @@ from pathlib import Path
 import numpy as np
 
 from stages.artifacts import read_table
+from stages.columns import Columns
 from stages.errors import InputError
 from stages.geodesy import EnuFrame
 
 
 @dataclass(frozen=True)
-class Trajectory:
+class Trajectory(Columns):
     """A timed path of a vehicle's reference point in the ENU frame (SI units, yaw from east)."""
 
     t_s: np.ndarray
@@ -24,9 +25,6 @@ class Trajectory:
     z: np.ndarray
     yaw: np.ndarray
     speed: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.t_s)
 
     def until(self, t_end_s: float) -> "Trajectory":
         """The path up to ``t_end_s`` (a plain trajectory, also of a subclass with more fields)."""

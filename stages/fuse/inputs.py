@@ -2,17 +2,18 @@
 optional KLT flow and optional SfM models, checked and put into SI arrays."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from stages import geometry
 from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses
+from stages.columns import Columns
 from stages.errors import InputError
 
 
 @dataclass(frozen=True)
-class Gps:
+class Gps(Columns):
     """GPS fixes on video time: antenna ENU position, HDOP, Doppler ground speed and course
     (NaN where the log has none)."""
 
@@ -23,14 +24,8 @@ class Gps:
     course_yaw_rad: np.ndarray
     """Direction of the antenna's ground velocity as a yaw (counter-clockwise from east)."""
 
-    def __len__(self) -> int:
-        return len(self.t_s)
-
     def shifted(self, offset_s: float) -> "Gps":
-        return Gps(self.t_s + offset_s, self.enu_m, self.hdop, self.speed_m_s, self.course_yaw_rad)
-
-    def take(self, keep: np.ndarray) -> "Gps":
-        return Gps(*(a[keep] for a in (self.t_s, self.enu_m, self.hdop, self.speed_m_s, self.course_yaw_rad)))
+        return replace(self, t_s=self.t_s + offset_s)
 
     @property
     def period_s(self) -> float:
