@@ -138,18 +138,20 @@ def _error(line: str, code: int) -> int:
 
 
 def _os_problem(exc: OSError) -> str:
-    where = exc.filename if exc.filename is not None else None
     what = exc.strerror or str(exc)
-    return f"{where}: {what}" if where else what
+    return f"{exc.filename}: {what}" if exc.filename is not None else what
 
 
 def _bug_report(exc: BaseException) -> str:
-    """Write the traceback of an unexpected error to a log file; return the file's path."""
-    fd, path = tempfile.mkstemp(prefix="reenact-error-", suffix=".log")
-    with os.fdopen(fd, "w") as log:
-        log.write(f"reenact {__version__}, argv {sys.argv!r}\n")
-        log.write("".join(traceback.format_exception(exc)))
-    return path
+    """Write the traceback of an unexpected error to a log file; say where (or why not)."""
+    try:
+        fd, path = tempfile.mkstemp(prefix="reenact-error-", suffix=".log")
+        with os.fdopen(fd, "w") as log:
+            log.write(f"reenact {__version__}, argv {sys.argv!r}\n")
+            log.write("".join(traceback.format_exception(exc)))
+    except OSError as log_error:
+        return f"not written: {log_error.strerror}; set REENACT_TRACEBACK=1 to see it"
+    return f"traceback in {path}"
 
 
 def _raise_interrupted(signum, frame) -> None:
@@ -177,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:  # noqa: BLE001 - a bug: one line here, the traceback in a log
         if os.environ.get("REENACT_TRACEBACK"):
             raise
-        return _error(f"internal error: {type(exc).__name__}: {exc} (a bug; traceback in {_bug_report(exc)})", EXIT_BUG)
+        return _error(f"internal error: {type(exc).__name__}: {exc} (a bug; {_bug_report(exc)})", EXIT_BUG)
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)

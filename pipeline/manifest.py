@@ -75,18 +75,15 @@ class Manifest:
             return {"created_utc": now_utc()}
         try:
             data = read_json(self.path)
-            if isinstance(data, dict) and isinstance(data.get("stages", {}), dict):
+            stages, config = data.get("stages", {}), data.get("config", {})
+            if isinstance(stages, dict) and all(isinstance(r, dict) for r in stages.values()) and isinstance(config, dict):
                 return data
-        except (ValueError, OSError):
+        except (ValueError, OSError, AttributeError):  # not JSON, unreadable, or not a mapping
             pass
         aside = self.path.with_name(f"{self.path.name}.damaged-{dt.datetime.now(dt.timezone.utc):%Y%m%dT%H%M%S}")
         self.path.rename(aside)
         report(f"{self.path}: damaged, moved to {aside.name}; the stages' outputs describe themselves and are kept")
         return {"created_utc": now_utc()}
-
-    @property
-    def exists(self) -> bool:
-        return self.path.exists()
 
     def save(self) -> None:
         self.data["updated_utc"] = now_utc()

@@ -17,18 +17,30 @@ class StageSpec:
     config: type
     reads: tuple[str, ...]
     """Earlier stages whose artifacts this stage may read (their fingerprints are part of its own)."""
+    inputs: tuple[str, ...]
+    """The run's input files this stage reads itself, by their keys in run.json (``vehicles.``
+    stands for every vehicle's trajectory); only their sha256 enter its fingerprint."""
     summary: str
     needs_video: bool = False
     """Skipped (not applicable) for a scene without video: fuse then runs on GPS alone."""
 
+    def reads_input(self, key: str) -> bool:
+        return any(key == k or (k.endswith(".") and key.startswith(k)) for k in self.inputs)
 
+
+SCENE = Run.SCENE  # the validated scene record: time offsets, origin, vehicles, presets
 STAGES: tuple[StageSpec, ...] = (
-    StageSpec("ingest", ingest.run, ingest.IngestConfig, (), "frame table, GPS on video time in ENU, camera"),
-    StageSpec("track", track.run, track.TrackConfig, ("ingest",), "KLT feature tracks with forward-backward check", True),
-    StageSpec("sfm", sfm.run, sfm.SfmConfig, ("ingest", "track"), "COLMAP structure from motion on keyframes", True),
-    StageSpec("fuse", fuse.run, fuse.FuseConfig, ("ingest", "track", "sfm"), "GTSAM smoother of SfM + GPS: metric trajectory"),
-    StageSpec("simulate", simulate.run, simulate.SimulateConfig, ("ingest", "fuse"), "MuJoCo replay with the PD servo"),
-)
+    StageSpec("ingest", ingest.run, ingest.IngestConfig, (), (SCENE, "video", "gps", "camera"),
+              "frame table, GPS on video time in ENU, camera"),
+    StageSpec("track", track.run, track.TrackConfig, ("ingest",), ("video",),
+              "KLT feature tracks with forward-backward check", True),
+    StageSpec("sfm", sfm.run, sfm.SfmConfig, ("ingest", "track"), ("video",),
+              "COLMAP structure from motion on keyframes", True),
+    StageSpec("fuse", fuse.run, fuse.FuseConfig, ("ingest", "track", "sfm"), (),
+              "GTSAM smoother of SfM + GPS: metric trajectory"),
+    StageSpec("simulate", simulate.run, simulate.SimulateConfig, ("ingest", "fuse"), (SCENE, "ego.trajectory", "vehicles."),
+              "MuJoCo replay with the PD servo"),
+)  # fmt: skip
 BY_NAME = {s.name: s for s in STAGES}
 
 

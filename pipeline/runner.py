@@ -19,9 +19,10 @@ from __future__ import annotations
 
 import logging
 import os
+import shutil
 import time
 from contextlib import contextmanager
-from dataclasses import asdict, is_dataclass
+from dataclasses import asdict, fields, is_dataclass
 from pathlib import Path
 from typing import Callable, Iterator
 
@@ -45,8 +46,8 @@ LOCK_OWNER = ".lock.owner"
 # -- the lock -----------------------------------------------------------------------------------
 def _is_foreign_folder(root: Path) -> bool:
     """A folder with files of its own but no run record: a user's folder, not a run's."""
-    names = {p.name for p in root.iterdir()} if root.is_dir() else set()
-    return bool(names - {LOCK, LOCK_OWNER}) and not names & {Run.MANIFEST, Run.SCENE}
+    names = {p.name for p in root.iterdir() if not p.name.startswith(".")} if root.is_dir() else set()
+    return bool(names) and not names & {Run.MANIFEST, Run.SCENE}
 
 
 def _make_run_folder(root: Path) -> None:
@@ -71,7 +72,10 @@ def locked_run(root: Path, quiet: bool) -> Iterator[Run]:
     try:
         lock.acquire(timeout=0)
     except Timeout:
-        owner = (root / LOCK_OWNER).read_text().strip() if (root / LOCK_OWNER).is_file() else "another process"
+        try:
+            owner = (root / LOCK_OWNER).read_text().strip()
+        except OSError:  # its holder has not written it yet, or has just let go
+            owner = "another process"
         raise InputError(root, f"in use by another reenact ({owner}); wait for it to end or choose another --out") from None
     try:
         (root / LOCK_OWNER).write_text(f"pid {os.getpid()}, since {now_utc()}\n")
@@ -94,7 +98,7 @@ def hash_inputs(run: Run) -> dict[str, dict]:
     """sha256 of the scene record and of every file it names, read now (a file edited since the
     run began is seen); a file that has gone missing is an input error naming it."""
     scene = run.scene()
-    hashed = {"scene.json": run.root / Run.SCENE, **input_files(scene)}
+    hashed = {Run.SCENE: run.root / Run.SCENE, **input_files(scene)}
     found = {}
     for key, path in hashed.items():
         if not Path(path).is_file():
@@ -115,9 +119,9 @@ def provenance(run: Run, name: str) -> dict | None:
     folder = run.root / name
     try:
         record = read_json(folder / PROVENANCE)
-        if output_files(folder) == record["files"]:
+        if isinstance(record.get("fingerprint"), str) and output_files(folder) == record.get("files"):
             return record
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, AttributeError):
         pass
     return None
 
@@ -126,35 +130,69 @@ def upstream_fingerprints(run: Run, spec: StageSpec) -> dict[str, str | None]:
     return {name: (provenance(run, name) or {}).get("fingerprint") for name in spec.reads}
 
 
+def config_files(config) -> dict[str, str]:
+    """sha256 of every file a config names (simulate's ``trajectory``), nested configs included:
+    the file's content, not only its name, decides whether an output is current."""
+    found = {}
+    for f in fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, Path):
+            if not value.is_file():
+                raise InputError(value, f"setting '{f.name}': no such file")
+            found[f.name] = sha256_file(value)
+        elif is_dataclass(value):
+            found.update({f"{f.name}.{k}": v for k, v in config_files(value).items()})
+    return found
+
+
 def stage_fingerprint(run: Run, manifest: Manifest, spec: StageSpec, config) -> str:
-    inputs = {k: v["sha256"] for k, v in manifest.data["inputs"].items()}
+    """The stage's code, libraries, config (and the files it names), the scene inputs it reads
+    (``StageSpec.inputs``) and the outputs of the stages it reads."""
+    inputs = {k: v["sha256"] for k, v in manifest.data["inputs"].items() if spec.reads_input(k)}
     return fingerprint(
-        package_versions(), source_hash(spec.run), spec.name, config, inputs, upstream_fingerprints(run, spec)
-    )
+        package_versions(), source_hash(spec.run), spec.name, config, config_files(config), inputs,
+        upstream_fingerprints(run, spec),
+    )  # fmt: skip
 
 
 # -- statuses -----------------------------------------------------------------------------------
+def _applies(run: Run, spec: StageSpec) -> bool:
+    return not (spec.needs_video and run.scene().video is None)
+
+
 def _blocking_upstream(run: Run, manifest: Manifest, spec: StageSpec) -> str | None:
-    """Why the stages ``spec`` reads do not make a sound input, or None when they do."""
-    for name in spec.reads:
-        record = manifest.stage(name)
-        status = record.get("status")
-        if status == "not_applicable":
+    """Why the stages ``spec`` reads, directly or not, do not make a sound input, or None. Decided
+    from the outputs on disk (each must exist, and be made from the outputs its own upstream
+    stages have now), and from run.json only for a re-run that failed."""
+    for up in (BY_NAME[name] for name in spec.reads):
+        if not _applies(run, up):
             continue
-        if status == "failed":
-            return f"stage '{name}' failed on its last run ({record.get('error')}); re-run it before '{spec.name}'"
-        if status == "stale":
-            return f"stage '{name}' is stale ({record.get('reason')}); re-run it before '{spec.name}'"
-        if provenance(run, name) is None:
-            return f"stage '{name}' has no complete output (never run, or changed since); run it before '{spec.name}'"
+        record, output = manifest.stage(up.name), provenance(run, up.name)
+        if record.get("status") == "failed":
+            return f"stage '{up.name}' failed on its last run ({record.get('error')}); re-run it before '{spec.name}'"
+        if output is None:
+            return f"stage '{up.name}' has no complete output (never run, or changed since); run it before '{spec.name}'"
+        made_from, now = output.get("upstream") or {}, upstream_fingerprints(run, up)
+        changed = [name for name in up.reads if made_from.get(name) != now[name]]
+        if changed:
+            return f"stage '{up.name}' is stale (made from an earlier output of {', '.join(changed)}); re-run it before '{spec.name}'"
+        deeper = _blocking_upstream(run, manifest, up)
+        if deeper:
+            return deeper
     return None
 
 
 def _mark_downstream_stale(run: Run, manifest: Manifest, name: str, reason: str) -> None:
+    """For the reader of run.json: the later stages whose outputs no longer follow from this one's."""
     for spec in downstream_of(name):
         record = manifest.stage(spec.name)
-        if provenance(run, spec.name) is not None and record.get("status") in ("done", "stale"):
+        if record.get("status") in ("done", "stale"):
             manifest.set_stage(spec.name, **{**record, "status": "stale", "reason": reason})
+
+
+def _summary(record: dict) -> dict:
+    """What run.json repeats of an output's provenance."""
+    return {k: record.get(k) for k in ("fingerprint", "config", "upstream", "wall_time_s", "finished_utc")}
 
 
 def _describe(exc: BaseException) -> str:
@@ -174,10 +212,10 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
     key = stage_fingerprint(run, manifest, spec, config)
     output = provenance(run, spec.name)
     if not force and output is not None and output["fingerprint"] == key:
-        manifest.set_stage(spec.name, status="done", **output)
+        manifest.set_stage(spec.name, status="done", **_summary(output))
         report(f"{spec.name}: unchanged, skipped (use --force to redo)")
         return "skipped"
-    kept = {"previous_output": output} if output else {}
+    kept = {"previous_output": _summary(output)} if output else {}
     manifest.set_stage(spec.name, status="running", pid=os.getpid(), started_utc=now_utc(), **kept)
     start = time.perf_counter()
     try:
@@ -201,7 +239,7 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
             where = exc.filename or run.root / spec.name
             raise InputError(where, f"stage '{spec.name}' stopped: {exc.strerror or exc}; its previous output is kept") from None
         raise
-    manifest.set_stage(spec.name, status="done", **record)
+    manifest.set_stage(spec.name, status="done", **_summary(record))
     _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")
     report(f"{spec.name}: done in {wall_time_s:.2f} s -> {run.root / spec.name}")
     for warning in stats.get("warnings", []):  # what changes the result is said, not only recorded
@@ -215,15 +253,20 @@ def prepare_run(clip_or_scene: Path, out: Path, quiet: bool) -> Run:
     scene_file, scene, configs = load_scene(clip_or_scene)
     run = Run(out, quiet=quiet)
     _make_run_folder(run.root)
-    _record_scene(run, Manifest(run), scene_file, scene, configs)
+    _record_scene(run, Manifest(run), scene_file, scene, configs, lambda line: None)
     return run
 
 
-def _record_scene(run: Run, manifest: Manifest, scene_file: Path, scene: Scene, configs) -> None:
+def _record_scene(run: Run, manifest: Manifest, scene_file: Path, scene: Scene, configs, report: Report) -> None:
     write_json(run.root / Run.SCENE, scene)
     manifest.data["scene_file"] = str(scene_file.resolve())
     manifest.data["inputs"] = hash_inputs(run)
-    manifest.data["config"] = {s.name: asdict(getattr(configs, s.name)) for s in STAGES}
+    config = {s.name: to_jsonable(getattr(configs, s.name)) for s in STAGES}
+    for name, recorded in manifest.data.get("config", {}).items():
+        changed = sorted(k for k in config.get(name, {}) if isinstance(recorded, dict) and k in recorded and recorded[k] != config[name][k])
+        if changed:  # e.g. a 'reenact stage --set' the scene file does not have
+            report(f"{name}: {scene_file.name} sets {', '.join(changed)} unlike run.json; the scene file's settings apply")
+    manifest.data["config"] = config
     manifest.save()
 
 
@@ -231,15 +274,24 @@ def run_pipeline(clip_or_scene: Path, out: Path, until: str | None, force: bool,
     scene_file, scene, configs = load_scene(clip_or_scene)
     with locked_run(out, quiet) as run:
         manifest = Manifest(run, report)
-        _record_scene(run, manifest, scene_file, scene, configs)
+        _record_scene(run, manifest, scene_file, scene, configs, report)
         for spec in stages_until(until):
-            if spec.needs_video and scene.video is None:
-                manifest.set_stage(spec.name, status="not_applicable", reason="the scene has no video")
-                report(f"{spec.name}: not applicable (the scene has no video)")
+            if not _applies(run, spec):
+                _set_not_applicable(run, manifest, spec, report)
                 continue
             config = stage_config_from(spec.name, manifest.data["config"][spec.name], run.root / Run.MANIFEST)
             run_stage(run, spec, config, force, report, manifest)
     return run
+
+
+def _set_not_applicable(run: Run, manifest: Manifest, spec: StageSpec, report: Report) -> None:
+    """A stage the scene has no input for; an output of it made for an earlier scene (with a
+    video) is removed, so that no later stage reads it."""
+    if (run.root / spec.name).exists():
+        shutil.rmtree(run.root / spec.name)
+        report(f"{spec.name}: removed its output of an earlier scene with a video")
+    manifest.set_stage(spec.name, status="not_applicable", reason="the scene has no video")
+    report(f"{spec.name}: not applicable (the scene has no video)")
 
 
 def run_one_stage(name: str, run_dir: Path, overrides: dict[str, str], force: bool, quiet: bool, report: Report) -> Run:
@@ -250,11 +302,13 @@ def run_one_stage(name: str, run_dir: Path, overrides: dict[str, str], force: bo
     if not (run_dir / Run.SCENE).is_file():
         raise InputError(run_dir / Run.SCENE, "missing; start the run with 'reenact run CLIP_OR_SCENE'")
     with locked_run(run_dir, quiet) as run:
+        if not _applies(run, spec):
+            raise InputError(run.root / Run.SCENE, f"the scene has no video: stage '{name}' does not apply")
         manifest = Manifest(run, report)
         manifest.data["inputs"] = hash_inputs(run)
         recorded = manifest.data.get("config", {}).get(name) or (provenance(run, name) or {}).get("config", {})
         config = stage_config_from(name, recorded, run.root / Run.MANIFEST, overrides)
         run_stage(run, spec, config, force, report, manifest)
-        manifest.data.setdefault("config", {})[name] = asdict(config)
+        manifest.data.setdefault("config", {})[name] = to_jsonable(config)
         manifest.save()
     return run

@@ -198,14 +198,12 @@ class Run:
     def recover(self) -> None:
         """Undo what a killed process left: a staging folder is dropped, and a previous output that
         was renamed aside while its replacement had not yet moved in is put back."""
-        for retired in self.root.glob(".*.old"):
-            final = self.root / retired.name[1 : -len(".old")]
-            if final.exists():
-                shutil.rmtree(retired, ignore_errors=True)
-            else:
+        for leftover in self.root.glob(".*.*"):
+            final, staging, retired = self._stage_folders(leftover.name[1:].rsplit(".", 1)[0])
+            if leftover == retired and not final.exists():
                 retired.rename(final)
-        for staging in self.root.glob(".*.partial"):
-            shutil.rmtree(staging, ignore_errors=True)
+            elif leftover in (staging, retired):
+                shutil.rmtree(leftover, ignore_errors=True)
 
     # -- typed access --------------------------------------------------------------------------
     def write_table(self, stage: str, name: str, table: Mapping[str, Sequence | np.ndarray]) -> Path:

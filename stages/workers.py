@@ -36,7 +36,6 @@ def end_with_parent(parent_pid: int, preload: tuple[str, ...]) -> None:
     """Pool initializer: this process ends when the process that started it does, quietly."""
     for module in preload:  # before the handlers below: COLMAP's glog installs its own on import
         importlib.import_module(module)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides what Ctrl-C means, then ends us
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # terminate() ends the worker without a stack dump
     if sys.platform.startswith("linux"):
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
@@ -52,7 +51,11 @@ def worker_pool(processes: int, preload: tuple[str, ...] = ()) -> Iterator[multi
     install signal handlers of their own. Leaving the block normally waits for the workers;
     leaving it by an exception terminates them at once."""
     context = multiprocessing.get_context("spawn")
-    pool = context.Pool(processes, initializer=end_with_parent, initargs=(os.getpid(), preload))
+    parent_handler = signal.signal(signal.SIGINT, signal.SIG_IGN)  # inherited: a worker ignores Ctrl-C from birth
+    try:
+        pool = context.Pool(processes, initializer=end_with_parent, initargs=(os.getpid(), preload))
+    finally:
+        signal.signal(signal.SIGINT, parent_handler)
     try:
         yield pool
     except BaseException:

@@ -83,7 +83,7 @@ def test_a_stage_refuses_to_run_on_a_failed_upstream(finished_run, cli):
 def test_a_stage_refuses_to_run_on_a_stale_upstream(finished_run, cli):
     clip, out = finished_run
     assert cli("--quiet", "stage", "ingest", out, "--set", "gps_margin_s=0").code == 0
-    assert_clean_failure(cli("--quiet", "stage", "simulate", out), "stage 'fuse' is stale", "made from an earlier output of 'ingest'")
+    assert_clean_failure(cli("--quiet", "stage", "simulate", out), "stage 'fuse' is stale", "made from an earlier output of ingest")
 
 
 def test_restoring_the_input_serves_the_kept_outputs_without_recomputing(finished_run, cli):
@@ -182,6 +182,28 @@ def test_a_truncated_manifest_is_moved_aside_and_the_run_goes_on(finished_run, c
     assert "damaged, moved to run.json.damaged-" in result.err
     assert "simulate: unchanged, skipped" in result.err  # the outputs describe themselves
     assert json.loads(manifest.read_text())["stages"]["simulate"]["status"] == "done"
+
+
+@pytest.mark.parametrize("text", ['{"stages": {"ingest": null}}', '{"stages": [], "config": 3}', "[1, 2]"])
+def test_a_manifest_of_the_wrong_shape_is_taken_as_damaged(finished_run, cli, text):
+    clip, out = finished_run
+    (out / "run.json").write_text(text)
+    result = cli("stage", "simulate", out)
+    assert result.code == 0, result.lines
+    assert "damaged, moved to" in result.err and "simulate: unchanged, skipped" in result.err
+
+
+def test_a_provenance_of_the_wrong_shape_means_no_complete_output(finished_run, cli):
+    clip, out = finished_run
+    (out / "simulate" / "provenance.json").write_text('{"status": "done"}')
+    assert "simulate: done" in cli("run", clip, "--out", out).err
+
+
+def test_a_scene_setting_that_replaces_a_set_override_is_said(finished_run, cli):
+    clip, out = finished_run
+    assert cli("--quiet", "stage", "ingest", out, "--set", "gps_margin_s=0").code == 0
+    result = cli("run", clip, "--out", out)
+    assert "ingest: scene.yaml sets gps_margin_s unlike run.json; the scene file's settings apply" in result.err
 
 
 def test_a_truncated_manifest_does_not_block_a_single_stage(finished_run, cli):
@@ -293,7 +315,7 @@ def test_a_signal_ends_with_one_line_and_keeps_the_previous_output(long_run, sig
 
 def test_kill_9_keeps_the_previous_output_and_the_next_command_cleans_up(long_run, cli):
     out, before = long_run
-    start_and_hit(out, signal.SIGKILL)
+    assert start_and_hit(out, signal.SIGKILL).returncode == -signal.SIGKILL
     assert folder_bytes(out / "simulate") == before
     result = cli("stage", "simulate", out)  # the killed attempt was forced: the kept output still fits
     assert result.code == 0 and "simulate: unchanged, skipped" in result.err
@@ -384,6 +406,7 @@ def test_two_runs_at_once_on_one_folder_leave_one_complete_result(make_clip, tmp
     deadline = time.monotonic() + 60
     while not (out / ".lock.owner").exists() and time.monotonic() < deadline:
         time.sleep(0.05)
+    assert (out / ".lock.owner").exists(), "the first run never took the lock"
     second = subprocess.run(command, capture_output=True, text=True, timeout=120)
     first_err = first.communicate(timeout=120)[1]
     assert first.returncode == 0, first_err
@@ -477,3 +500,40 @@ def test_a_folder_of_the_users_own_is_not_taken_as_a_run_folder(make_clip, cli, 
     (out / "ingest" / "notes.txt").write_text("my own notes")
     assert_clean_failure(cli("--quiet", "run", make_clip(), "--out", out), "mine", "not a run folder")
     assert (out / "ingest" / "notes.txt").read_text() == "my own notes"
+
+
+# -- staleness is decided from the outputs on disk ------------------------------------------------
+def test_a_stale_upstream_is_refused_even_after_run_json_is_lost(finished_run, cli):
+    clip, out = finished_run
+    assert cli("--quiet", "stage", "ingest", out, "--set", "gps_margin_s=0").code == 0
+    (out / "run.json").unlink()
+    assert_clean_failure(cli("--quiet", "stage", "simulate", out), "stage 'fuse' is stale", "earlier output of ingest")
+
+
+def test_an_edit_to_a_file_a_setting_names_reruns_the_stage(finished_run, cli, tmp_path):
+    clip, out = finished_run
+    drive = tmp_path / "drive.csv"
+    drive.write_text("t_s,x,y\n0,0,0\n5,25,0\n10,50,0\n")
+    assert cli("--quiet", "stage", "simulate", out, "--set", f"trajectory={drive}").code == 0
+    assert "simulate: unchanged, skipped" in cli("stage", "simulate", out).err
+    drive.write_text("t_s,x,y\n0,0,0\n5,20,0\n10,40,0\n")
+    assert "simulate: done" in cli("stage", "simulate", out).err
+
+
+def test_outputs_of_a_removed_video_are_removed_and_not_fused(make_clip, cli, tmp_path):
+    clip, out = make_clip(), tmp_path / "run"
+    assert cli("--quiet", "run", clip, "--out", out, "--until", "track").code == 0
+    scene = (clip / "scene.yaml").read_text()
+    (clip / "scene.yaml").write_text("\n".join(line for line in scene.splitlines() if not line.startswith("video:")))
+    result = cli("run", clip, "--out", out)
+    assert result.code == 0, result.lines
+    assert "track: removed its output of an earlier scene with a video" in result.err
+    assert not (out / "track").exists()
+    assert json.loads((out / "fuse" / "stats.json").read_text())["mode"] == "gps_only"
+
+
+def test_a_video_stage_on_a_scene_without_video_is_refused_and_changes_nothing(finished_run, cli):
+    clip, out = finished_run
+    before = (out / "run.json").read_text()
+    assert_clean_failure(cli("--quiet", "stage", "track", out), "scene.json", "no video", "'track' does not apply")
+    assert (out / "run.json").read_text() == before
