@@ -1,7 +1,8 @@
 """What every controller shares: the longitudinal feed-forward, the standstill hold, and the limits.
 
 Each controller decides a steering angle and a driving force; this module turns them into what the
-car can do: the force becomes a torque on each driven (front) wheel, the steering angle is held
+car can do: the force becomes a wheel torque (driving the front wheels, braking all four) within
+the preset's limits, the steering angle is held
 within the preset's angle and rate limits, and a stopped reference is held with the brakes.
 
 A grip governor keeps a car that has fallen behind on an infeasible stretch from doing worse: it
@@ -18,14 +19,20 @@ import numpy as np
 from stages.simulate.feasibility import USABLE_GRIP
 from stages.simulate.presets import VehiclePreset, preset_array
 from stages.simulate.reference import Reference
-from stages.simulate.vehicle import GRAVITY_M_S2, VehicleStates, effective_mass_kg, max_bicycle_steer_rad
+from stages.simulate.vehicle import (
+    DRIVEN_WHEELS,
+    GRAVITY_M_S2,
+    VehicleStates,
+    effective_mass_kg,
+    max_bicycle_steer_rad,
+    max_brake_torques_nm,
+)
 from stages.simulate.world import World, WorldVehicle
 
 STOPPED_M_S = 0.05
 """A reference slower than this is standing still."""
 HOLD_BELOW_M_S = 0.3
 """The brakes take over holding a stopped reference once the car is slower than this."""
-DRIVEN_WHEELS = 2
 GOVERNOR_GAIN_1_S = 2.0
 """How hard the grip governor brakes per m/s over the grip-limited speed (force per kg)."""
 STEER_SLOT = 0
@@ -43,7 +50,7 @@ class Commands(NamedTuple):
     steer_rad: np.ndarray
     """Bicycle (front-axle centre) angle, > 0 turning left."""
     wheel_torque_nm: np.ndarray
-    """Per driven wheel: > 0 drives, < 0 brakes."""
+    """Summed over the wheels: > 0 drives (the front wheels), < 0 brakes (every wheel)."""
     hold: np.ndarray
     """Hold the car with the full brake."""
 
@@ -80,9 +87,9 @@ class Actuation:
     def __init__(self, presets: Sequence[VehiclePreset], dt_s: float):
         self.max_steer_rad = preset_array(presets, max_bicycle_steer_rad)
         self.max_steer_step_rad = preset_array(presets, lambda p: p.max_steer_rate_rad_s * dt_s)
-        self.force_to_wheel_torque = preset_array(presets, lambda p: p.wheel_radius_m / DRIVEN_WHEELS)
-        self.max_drive_nm = preset_array(presets, "max_drive_torque_nm")
-        self.max_brake_nm = preset_array(presets, "max_brake_torque_nm")
+        self.wheel_radius_m = preset_array(presets, "wheel_radius_m")
+        self.max_drive_nm = preset_array(presets, lambda p: DRIVEN_WHEELS * p.max_drive_torque_nm)
+        self.max_brake_nm = preset_array(presets, lambda p: max_brake_torques_nm(p).sum())
         self.mass_kg = preset_array(presets, "mass_kg")
         self.grip_m_s2 = preset_array(presets, lambda p: USABLE_GRIP * p.tyre_friction * GRAVITY_M_S2)
         self.wheelbase_m = preset_array(presets, "wheelbase_m")
@@ -103,7 +110,7 @@ class Actuation:
         memory[STEER_SLOT] = steer
         hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
         force_n = self.grip_limited_force_n(force_n, speed_m_s, steer)
-        torque = clamp(force_n * self.force_to_wheel_torque, -self.max_brake_nm, self.max_drive_nm)
+        torque = clamp(force_n * self.wheel_radius_m, -self.max_brake_nm, self.max_drive_nm)
         return Commands(steer, np.where(hold, 0.0, torque), hold)
 
 

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stages.simulate.presets import VehiclePreset
-from stages.simulate.vehicle import GRAVITY_M_S2, max_bicycle_steer_rad
+from stages.simulate.vehicle import ABS_GRIP_SHARE, GRAVITY_M_S2, max_bicycle_steer_rad, max_brake_torques_nm
 from stages.spans import true_runs
 from stages.trajectory import Trajectory
 
@@ -20,7 +20,7 @@ USABLE_GRIP = 0.8
 MIN_SPEED_M_S = 1.0
 """Curvature is judged only while moving: at a crawl the heading of a measured path is noise."""
 FRONT_SHARE = 0.5
-"""Static share of the weight on the (driven and braked) front axle: centre of mass mid-wheelbase."""
+"""Static share of the weight on the driven front axle: centre of mass mid-wheelbase."""
 
 
 @dataclass(frozen=True)
@@ -40,12 +40,17 @@ class FeasibilityIssue:
 
 
 def _limits(p: VehiclePreset) -> dict[str, float]:
-    """Longitudinal limits (m/s^2) of a front-driven, front-braked car with load transfer."""
+    """Longitudinal limits (m/s^2) of a front-driven car braked on all four wheels.
+
+    Accelerating unloads the driven front axle (load transfer h/l per g). Braking uses every
+    wheel's grip, whatever the load transfer, because the ABS limits each wheel to its own tyre's
+    grip (ABS_GRIP_SHARE of it); locked wheels slide at the same Coulomb friction in MuJoCo.
+    """
     mu, h_over_l = p.tyre_friction * USABLE_GRIP, p.com_height_m / p.wheelbase_m
     front_grip = mu * GRAVITY_M_S2 * FRONT_SHARE
-    # accelerating unloads the front axle, braking loads it (load transfer h/l per g)
     drive = min(2 * p.max_drive_torque_nm / p.wheel_radius_m / p.mass_kg, front_grip / (1 + mu * h_over_l))
-    brake = min(2 * p.max_brake_torque_nm / p.wheel_radius_m / p.mass_kg, front_grip / max(1 - mu * h_over_l, 0.1))
+    brake_torque_nm = float(max_brake_torques_nm(p).sum())
+    brake = min(brake_torque_nm / p.wheel_radius_m / p.mass_kg, ABS_GRIP_SHARE * p.tyre_friction * GRAVITY_M_S2)
     return {"traction": drive, "braking": brake}
 
 

@@ -37,7 +37,8 @@ class VehiclePreset:
     max_drive_torque_nm: PositiveFloat
     """Per driven (front) wheel."""
     max_brake_torque_nm: PositiveFloat
-    """Per front wheel; the brakes act on the front wheels only, as the drive does (paper sec. 3)."""
+    """Per front wheel. Every wheel brakes (the paper brakes the front wheels only, which caps a
+    sedan near 4.7 m/s^2); a rear wheel's limit follows from ``brake_front_share``."""
     tyre_friction: PositiveFloat
     wheel_mass_kg: PositiveFloat = 20.0
     """Unsprung mass per corner (wheel, tyre, upright); part of ``mass_kg``."""
@@ -47,6 +48,12 @@ class VehiclePreset:
     """Damping ratio of one corner's suspension damper."""
     rolling_resistance: NonNegativeFloat = 0.012
     """Rolling resistance coefficient (force / weight); makes a car with no torque coast to a stop."""
+    brake_front_share: Annotated[float, Field(gt=0, lt=1)] = 0.70
+    """The front axle's share of the brake torque (a fixed split, as a car's brake hydraulics give).
+    Chosen as the ideal split in a stop of mu*g, at which both axles reach their grip together:
+    static front share plus the load transfer, ``b/L + mu*h/L`` (Gillespie, Fundamentals of Vehicle
+    Dynamics, 1992, ch. 3, brake proportioning); with the centre of mass mid-wheelbase that is 0.70
+    for the sedan, 0.74 for the SUV and 0.72 for the van (mu 0.9). Road cars sit at 0.6-0.75."""
 
     def __post_init__(self):
         # What the vehicle model needs to be a body at all: axles inside the body, wheels under it.
@@ -93,8 +100,8 @@ PRESETS: dict[str, VehiclePreset] = {
     p.name: p
     for p in (
         VehiclePreset("sedan", 4.70, 1.82, 1.45, 2.80, 1.56, 1.00, 0.32, 1500, 0.55, 0.60, 0.8, 1500, 2500, 1.0),
-        VehiclePreset("suv", 4.80, 1.95, 1.75, 2.90, 1.65, 1.05, 0.36, 2100, 0.70, 0.58, 0.8, 1900, 3400, 1.0),
-        VehiclePreset("van", 5.30, 2.00, 2.20, 3.30, 1.72, 1.10, 0.35, 2500, 0.80, 0.55, 0.7, 2000, 3900, 0.9),
+        VehiclePreset("suv", 4.80, 1.95, 1.75, 2.90, 1.65, 1.05, 0.36, 2100, 0.70, 0.58, 0.8, 1900, 3400, 1.0, brake_front_share=0.74),
+        VehiclePreset("van", 5.30, 2.00, 2.20, 3.30, 1.72, 1.10, 0.35, 2500, 0.80, 0.55, 0.7, 2000, 3900, 0.9, brake_front_share=0.72),
     )
 }
 

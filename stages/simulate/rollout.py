@@ -44,7 +44,7 @@ class Drive(Trajectory):
     steer_rad: np.ndarray
     """Commanded bicycle steering angle."""
     torque_nm: np.ndarray
-    """Commanded drive (> 0) or brake (< 0) torque, summed over the two front wheels."""
+    """Commanded drive (> 0) or brake (< 0) torque, summed over the wheels."""
     penetration_m: np.ndarray
     """Deepest tyre penetration into the ground after each control step (sampled at the control rate)."""
 
@@ -96,7 +96,7 @@ def rollout(world: World, state: np.ndarray, controllers: Sequence[Controller], 
         mujoco.mj_step(world.model, data, nstep=world.nstep)
         row = log[done]
         row[:STEER] = s
-        row[STEER], row[TORQUE], row[PENETRATION] = steer, 2 * torque, world.penetration_m(data)
+        row[STEER], row[TORQUE], row[PENETRATION] = steer, torque, world.penetration_m(data)
         done += 1
     t_s, log = world.t_s(first, first + done), log[:done]
     drives = tuple(

@@ -21,6 +21,7 @@ from stages.simulate.reference import Reference, build_reference, denoised
 from stages.simulate.rollout import Drive, rollout
 from stages.simulate.servo import PDServo, ServoGains
 from stages.simulate.stanley import Stanley, StanleyGains
+from stages.simulate.vehicle import BrakeMode
 from stages.simulate.world import (
     DEFAULT_CONTROL_RATE_HZ,
     DEFAULT_TIMESTEP_S,
@@ -89,12 +90,13 @@ def simulate_vehicle(
     lead: LeadIn = LeadIn(),
     gains: ServoGains | StanleyGains | None = None,
     name: str = "ego",
+    brakes: BrakeMode = "abs",
 ) -> SimulationOutput:
     """Drive ``preset`` along ``traj`` (after a lead-in) and measure how well it followed."""
     started = time.perf_counter()
     dt_s = physics_steps_per_control(timestep_s, control_rate_hz) * timestep_s
     ref = reference_for(traj, preset, lead, dt_s)
-    world = World([WorldVehicle(name, preset, ref)], timestep_s=timestep_s, control_rate_hz=control_rate_hz)
+    world = World([WorldVehicle(name, preset, ref)], timestep_s=timestep_s, control_rate_hz=control_rate_hz, brakes=brakes)
     state = world.start_state([min(lead.initial_speed_m_s, float(traj.speed[0]))])
     run = rollout(world, state, [make_controller(controller, world, [0], lookahead_s, gains)], world.end_s)
     drive = run.drives[0]

@@ -25,6 +25,7 @@ from stages.simulate.presets import VehiclePreset, vehicle_preset
 from stages.simulate.servo import ServoGains
 from stages.simulate.stanley import StanleyGains
 from stages.simulate.simulation import DEFAULT_LOOKAHEAD_S, SimulationOutput, simulate_vehicle
+from stages.simulate.vehicle import BrakeMode
 from stages.simulate.world import DEFAULT_CONTROL_RATE_HZ, DEFAULT_TIMESTEP_S
 from stages.trajectory import Trajectory, read_trajectory
 
@@ -46,6 +47,9 @@ class SimulateConfig:
     which at 20 m/s is already a metre per step."""
     control_rate_hz: PositiveFloat = DEFAULT_CONTROL_RATE_HZ
     """How often the controller acts; at most once per physics step."""
+    brakes: BrakeMode = "abs"
+    """``abs``: every wheel's brake held to its tyre's grip, so the wheels keep rolling (a stop at
+    ~0.95 mu*g); ``locked``: the brakes as commanded, so a hard stop locks the wheels and slides."""
     trajectory: Path | None = None
     """A trajectory file to drive instead of fuse/trajectory.csv (CSV or GPX)."""
     lead_in: LeadIn = field(default_factory=LeadIn)
@@ -161,7 +165,7 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
     out = simulate_vehicle(
         traj, preset, cfg.controller, lookahead_s=lookahead_s, timestep_s=cfg.timestep_s,
         control_rate_hz=cfg.control_rate_hz, lead=cfg.lead_in,
-        gains=cfg.servo if cfg.controller == "pd_servo" else cfg.stanley,
+        gains=cfg.servo if cfg.controller == "pd_servo" else cfg.stanley, brakes=cfg.brakes,
     )  # fmt: skip
     with atomic_path(run.path(STAGE, "scene.xml")) as tmp:
         tmp.write_text(out.mjcf)

@@ -3,9 +3,11 @@
 An H-shaped chassis (a spine between the axles and two axle beams) carries a wheel at each corner.
 Every wheel hangs on a translational suspension axis perpendicular to the ground whose spring
 carries the car's weight; each wheel rolls on its own hinge; the front wheels also turn on a
-steering hinge. Drive torque acts on the front wheels' rolling hinges through motors; braking is
-dry friction on the same hinges (set per control step: a brake resists rotation and can never spin
-a wheel backwards); a constant dry friction on every rolling hinge is the rolling resistance. A car-shaped box
+steering hinge. Drive torque acts on the front wheels' rolling hinges through motors (paper
+sec. 3); braking is dry friction on every wheel's rolling hinge (set per control step: a brake
+resists rotation and can never spin a wheel backwards), split front/rear by the preset and, with
+``brakes: abs``, limited per wheel so the wheel keeps rolling; a constant dry friction on every
+rolling hinge is the rolling resistance. A car-shaped box
 shell covers it, with a three-part front bumper (left, centre, right), each part on its own
 sliding and turning joints with a stiff spring, ready for crash deformation.
 
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Literal, NamedTuple
 from xml.sax.saxutils import escape
 
 import mujoco
@@ -29,6 +31,8 @@ from stages.simulate.presets import VehiclePreset, preset_array
 GRAVITY_M_S2 = 9.81
 CORNERS = ("fl", "fr", "rl", "rr")
 FRONT = ("fl", "fr")
+DRIVEN_WHEELS = len(FRONT)
+"""The front wheels drive (paper sec. 3)."""
 
 # Collision bit masks: tyres touch only the ground; shells touch only shells and obstacles.
 GROUND_BITS, TYRE_BITS, SHELL_BITS = 1, 2, 4
@@ -38,11 +42,19 @@ STEER_KV_NMS_RAD = 300.0
 BUMPER_STIFFNESS_N_M = 2e5
 BUMPER_DAMPING_NS_M = 5e3
 BUMPER_MASS_KG = 5.0
+UPRIGHT_MASS_KG = 1.0
 SUSPENSION_TRAVEL_M = 0.15
 BRAKE_SOLREF_S = 0.004
 """Brake (dry friction) constraint time constant: the stiffest a 2 ms step allows, against creep."""
 TYRE_SOLREF_S = 0.008
 """Tyre contact time constant: 0.4 of MuJoCo's default, so a loaded tyre sinks ~0.5 mm, not ~3 mm."""
+ABS_GRIP_SHARE = 0.95
+"""With ``brakes: abs``, a wheel's brake torque is at most this share of what its tyre's grip
+resists (normal force x friction x radius), so the wheel keeps rolling at the edge of the grip."""
+
+BrakeMode = Literal["abs", "locked"]
+"""``abs``: every wheel's brake limited to its tyre's grip (rolls); ``locked``: the brakes as
+commanded, so a hard stop locks the wheels and the car slides."""
 
 
 def _f(*values: float) -> str:
@@ -59,13 +71,24 @@ def _box_inertia(mass: float, lx: float, ly: float, lz: float) -> tuple[float, f
 
 
 def sprung_mass_kg(p: VehiclePreset) -> float:
-    """The chassis' own mass: the preset's less the wheels, uprights (1 kg each) and bumper parts."""
-    return p.mass_kg - 4 * (p.wheel_mass_kg + 1.0) - 3 * BUMPER_MASS_KG
+    """The chassis' own mass: the preset's less the wheels, uprights and bumper parts."""
+    return p.mass_kg - 4 * (p.wheel_mass_kg + UPRIGHT_MASS_KG) - 3 * BUMPER_MASS_KG
 
 
 def rolling_resistance_nm(p: VehiclePreset) -> float:
     """Rolling resistance as a dry-friction torque on each rolling hinge (a quarter of the weight)."""
     return p.rolling_resistance * p.mass_kg / 4 * GRAVITY_M_S2 * p.wheel_radius_m
+
+
+def brake_shares(p: VehiclePreset) -> np.ndarray:
+    """Each wheel's share of the total brake torque, in CORNERS order: the front/rear split halved."""
+    s = p.brake_front_share
+    return np.array([s, s, 1 - s, 1 - s]) / 2
+
+
+def max_brake_torques_nm(p: VehiclePreset) -> np.ndarray:
+    """Each wheel's brake torque limit: the preset's on a front wheel, the split's on a rear one."""
+    return brake_shares(p) * (2 * p.max_brake_torque_nm / p.brake_front_share)
 
 
 def _wheel_mjcf(name: str, corner: str, p: VehiclePreset) -> str:
@@ -87,7 +110,7 @@ def _wheel_mjcf(name: str, corner: str, p: VehiclePreset) -> str:
     m_w = p.wheel_mass_kg
     return f"""
       <body name="{name}{corner}_upright" pos="{_f(x, y, r)}">
-        <inertial pos="0 0 0" mass="1" diaginertia="0.05 0.05 0.05"/>
+        <inertial pos="0 0 0" mass="{UPRIGHT_MASS_KG:.6g}" diaginertia="0.05 0.05 0.05"/>
         <joint name="{name}{corner}_susp" type="slide" axis="0 0 1" stiffness="{stiffness:.6g}" damping="{damping:.6g}"
                springref="{springref:.6g}" range="{_f(-SUSPENSION_TRAVEL_M, SUSPENSION_TRAVEL_M)}"/>
         {steer}
@@ -256,26 +279,39 @@ class Fleet:
     """The vehicles of a compiled world, their joint and actuator addresses gathered into arrays.
 
     One row a vehicle: reading every state and applying every command is a few numpy operations,
-    whatever the number of vehicles. ``prefixes`` are the names the vehicles' MJCF was built with.
+    whatever the number of vehicles. ``prefixes`` are the names the vehicles' MJCF was built with;
+    ``brakes`` is how every vehicle's brakes work (:data:`BrakeMode`).
     """
 
-    def __init__(self, model: mujoco.MjModel, prefixes: Sequence[str], presets: Sequence[VehiclePreset]):
+    def __init__(
+        self, model: mujoco.MjModel, prefixes: Sequence[str], presets: Sequence[VehiclePreset], brakes: BrakeMode = "abs"
+    ):
         self.model = model
+        self.abs = brakes == "abs"
         root = [model.joint(f"{name}root") for name in prefixes]
         self.pose_qpos = np.array([j.qposadr[0] for j in root])[:, None] + np.arange(7)
         """(n, 7): the free joints' position and orientation quaternion in ``qpos``."""
         self.root_dofs = np.array([j.dofadr[0] for j in root])[:, None] + np.arange(6)
         """(n, 6): the free joints' world-frame linear and body-frame angular velocity in ``qvel``."""
         self.spin_dofs = np.array([[model.joint(f"{name}{c}_spin").dofadr[0] for c in CORNERS] for name in prefixes])
-        self.front_spin_dofs = self.spin_dofs[:, :2]
+        susp = [[model.joint(f"{name}{c}_susp") for c in CORNERS] for name in prefixes]
+        self.susp_qpos = np.array([[j.qposadr[0] for j in row] for row in susp])
+        self.susp_dofs = np.array([[j.dofadr[0] for j in row] for row in susp])
+        self.susp_stiffness_n_m = model.jnt_stiffness[[[j.id for j in row] for row in susp]]
+        self.susp_springref_m = model.qpos_spring[self.susp_qpos]
+        self.susp_damping_ns_m = model.dof_damping[self.susp_dofs]
         self.steer_act = np.array([[model.actuator(f"{name}{c}_steer").id for c in FRONT] for name in prefixes])
         self.drive_act = np.array([[model.actuator(f"{name}{c}_drive").id for c in FRONT] for name in prefixes])
         self.tyre_geoms = np.array([[model.geom(f"{name}{c}_tyre").id for c in CORNERS] for name in prefixes])
-        self.wheelbase_m, self.track_m, self.wheel_radius_m, self.max_drive_nm, self.max_brake_nm = (
-            preset_array(presets, f)
-            for f in ("wheelbase_m", "track_m", "wheel_radius_m", "max_drive_torque_nm", "max_brake_torque_nm")
+        self.wheelbase_m, self.track_m, self.wheel_radius_m, self.max_drive_nm = (
+            preset_array(presets, f) for f in ("wheelbase_m", "track_m", "wheel_radius_m", "max_drive_torque_nm")
         )
         self.rolling_resistance_nm = preset_array(presets, rolling_resistance_nm)
+        self.brake_shares = np.array([brake_shares(p) for p in presets]).reshape(-1, 4)
+        self.max_brake_nm = np.array([max_brake_torques_nm(p) for p in presets]).reshape(-1, 4)
+        """(n, 4): each wheel's brake torque limit."""
+        self.unsprung_weight_n = preset_array(presets, lambda p: (p.wheel_mass_kg + UPRIGHT_MASS_KG) * GRAVITY_M_S2)
+        self.abs_torque_per_load_m = preset_array(presets, lambda p: ABS_GRIP_SHARE * p.tyre_friction * p.wheel_radius_m)
 
     def spawn(self, data: mujoco.MjData, x, y, z, yaw, speed, vehicles=slice(None)) -> None:
         """Place ``vehicles`` (default all) at poses moving forward at ``speed``, wheels spinning to match."""
@@ -297,22 +333,39 @@ class Fleet:
     def states(self, data: mujoco.MjData) -> VehicleStates:
         return VehicleStates(*self.state_array(data))
 
-    def apply(self, data: mujoco.MjData, steer_rad, wheel_torque_nm, hold) -> None:
-        """Steer (bicycle angles, split by Ackermann) and drive or brake each vehicle's front wheels.
+    def wheel_loads_n(self, data: mujoco.MjData) -> np.ndarray:
+        """(n, 4): each tyre's normal force, from its suspension's spring and damper and the unsprung weight.
 
-        A positive torque drives through the motors; a negative one brakes. A brake is dry
-        friction on the wheel's rolling hinge (MuJoCo's joint friction loss, a constraint): it
-        opposes rotation up to its torque, stops the wheel and never spins it backwards, so it
-        also holds a standstill without creep (``hold`` applies the full brake). The brake is a
-        model parameter, so every control step sets it anew before stepping.
+        The suspension carries all the load the chassis puts on a wheel, so its deflection tells the
+        load transfer of braking and cornering without reading the contacts.
+        """
+        q, qdot = data.qpos[self.susp_qpos], data.qvel[self.susp_dofs]
+        spring = self.susp_stiffness_n_m * (q - self.susp_springref_m) + self.susp_damping_ns_m * qdot
+        return np.maximum(spring + self.unsprung_weight_n[:, None], 0.0)
+
+    def apply(self, data: mujoco.MjData, steer_rad, wheel_torque_nm, hold) -> None:
+        """Steer (bicycle angles, split by Ackermann), drive the front wheels and brake all four.
+
+        ``wheel_torque_nm`` is summed over the wheels: a positive torque drives through the front
+        motors, half each; a negative one brakes, split over the wheels by the preset's
+        ``brake_front_share``. A brake is dry friction on the wheel's rolling hinge (MuJoCo's joint
+        friction loss, a constraint): it opposes rotation up to its torque, stops the wheel and
+        never spins it backwards, so it also holds a standstill without creep (``hold`` applies
+        every wheel's full brake). With ABS a wheel's brake is at most ABS_GRIP_SHARE of its
+        normal force x friction x radius, so it keeps rolling; locked brakes apply what is asked.
+        The brake is a model parameter, so every control step sets it anew before stepping.
         """
         left, right = ackermann_angles(steer_rad, self.wheelbase_m, self.track_m)
         data.ctrl[self.steer_act[:, 0]] = left
         data.ctrl[self.steer_act[:, 1]] = right
-        drive = np.where(hold, 0.0, np.minimum(np.maximum(wheel_torque_nm, 0.0), self.max_drive_nm))
-        brake = np.where(hold, self.max_brake_nm, np.minimum(np.maximum(-wheel_torque_nm, 0.0), self.max_brake_nm))
+        hold = np.reshape(hold, (-1, 1))
+        drive = np.where(hold[:, 0], 0.0, np.minimum(np.maximum(wheel_torque_nm, 0.0) / DRIVEN_WHEELS, self.max_drive_nm))
+        asked = np.reshape(np.maximum(-np.asarray(wheel_torque_nm), 0.0), (-1, 1)) * self.brake_shares
+        brake = np.where(hold, self.max_brake_nm, np.minimum(asked, self.max_brake_nm))
+        if self.abs:
+            brake = np.minimum(brake, self.abs_torque_per_load_m[:, None] * self.wheel_loads_n(data))
         data.ctrl[self.drive_act] = np.reshape(drive, (-1, 1))
-        self.model.dof_frictionloss[self.front_spin_dofs] = np.reshape(self.rolling_resistance_nm + brake, (-1, 1))
+        self.model.dof_frictionloss[self.spin_dofs] = self.rolling_resistance_nm[:, None] + brake
 
 
 def wheel_spin_inertia_kg_m2(p: VehiclePreset) -> float:

@@ -30,7 +30,7 @@ from stages.scene import ObstacleSpec
 from stages.simulate.ground import ground_along_path, penetration_by_vehicle_m
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference
-from stages.simulate.vehicle import Fleet, world_mjcf
+from stages.simulate.vehicle import BrakeMode, Fleet, world_mjcf
 
 DEFAULT_TIMESTEP_S = 0.002
 DEFAULT_CONTROL_RATE_HZ = 100.0
@@ -66,6 +66,7 @@ class World:
         obstacles: Sequence[ObstacleSpec] = (),
         timestep_s: float = DEFAULT_TIMESTEP_S,
         control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
+        brakes: BrakeMode = "abs",
     ):
         self.vehicles = tuple(vehicles)
         names = [v.name for v in self.vehicles]
@@ -87,7 +88,7 @@ class World:
         poses = [(f"{v.name}/", v.preset, (r.x[0], r.y[0], r.z[0]), float(r.yaw[0])) for v, r in zip(vehicles, refs)]
         self.mjcf = world_mjcf(poses, self.ground, timestep_s, obstacles, MEMORY_SLOTS * len(refs))
         self.model = mujoco.MjModel.from_xml_string(self.mjcf)
-        self.fleet = Fleet(self.model, [p[0] for p in poses], [v.preset for v in self.vehicles])
+        self.fleet = Fleet(self.model, [p[0] for p in poses], [v.preset for v in self.vehicles], brakes)
         self.tyre_vehicle = np.full(self.model.ngeom, -1)
         """Per geom id, the index of the vehicle whose tyre it is, else -1."""
         self.tyre_vehicle[self.fleet.tyre_geoms] = np.arange(len(refs))[:, None]
