@@ -138,9 +138,11 @@ def write_clip(clip: ClipTruth, out: Path, render: bool = True) -> None:
     """Write a clip's folder: ground-truth files, GPS logs, and (unless ``render`` is False) the video."""
     write_truth_files(clip, out)
     if render:
-        from sample_videos.clipgen.render import render_frames, write_video
+        from sample_videos.clipgen.clips import FPS
+        from sample_videos.clipgen.render import render_frames
+        from stages.render import write_video
 
-        frames = write_video(out / "video.mp4", render_frames(clip), (640, 360), iso_utc(clip.video_start_utc))
+        frames = write_video(out / "video.mp4", render_frames(clip), (640, 360), FPS, {"creation_time": iso_utc(clip.video_start_utc)})
         if frames != clip.n_frames:
             raise RuntimeError(f"wrote {frames} frames, expected {clip.n_frames}")
 

@@ -1,5 +1,5 @@
 """Rendering a clip: the world and vehicles as MJCF, MuJoCo offscreen frames from the ego
-camera, optional lens distortion and hood, and an H.264 mp4 through imageio-ffmpeg."""
+camera (through :mod:`stages.render`'s lens), and the hood."""
 from __future__ import annotations
 
 import os
@@ -10,19 +10,15 @@ from typing import Iterator
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import cv2  # noqa: E402
-import imageio_ffmpeg  # noqa: E402
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
 
 from sample_videos.clipgen import textures  # noqa: E402
-from sample_videos.clipgen.clips import FPS, ClipTruth  # noqa: E402
+from sample_videos.clipgen.clips import ClipTruth  # noqa: E402
 from sample_videos.clipgen.world import Geom, World, paint_material, vehicle_geoms  # noqa: E402
+from stages.render import DashcamRenderer, Lens  # noqa: E402
 from stages.simulate.presets import PRESETS  # noqa: E402
 
-CV_FROM_MJ_CAM = np.diag([1.0, -1.0, -1.0])
-"""MuJoCo cameras look along -z with +y up; OpenCV along +z with +y down."""
-VIDEO_CRF = 22
 OPTICS_BLUR_PX = 0.6
 """Gaussian sigma of the lens softness applied to every render; it also tames the aliasing of
 the un-multisampled render (llvmpipe makes shadows and MSAA cost 3-5x, so both are off and
@@ -94,47 +90,6 @@ def scene_xml(clip: ClipTruth, texture_dir: Path, render_size: tuple[int, int], 
 </mujoco>"""
 
 
-def _mj_quat(rotation: np.ndarray) -> np.ndarray:
-    q = Rotation.from_matrix(rotation).as_quat()
-    return np.array([q[3], q[0], q[1], q[2]])
-
-
-class Lens:
-    """The pinhole render and the warp onto the clip's (possibly distorted) image.
-
-    Without distortion the render is the image. With distortion the pinhole image is rendered
-    larger (same focal length) so every output pixel, traced back through the OpenCV model,
-    lands inside it; cv2.remap then resamples it.
-    """
-
-    def __init__(self, clip: ClipTruth):
-        spec = clip.camera_spec()
-        self.size = (spec.width, spec.height)
-        fx, fy, _, _ = spec.intrinsics()
-        distortion = np.array(spec.distortion_params(), float)
-        self.maps = None
-        if not np.any(distortion):
-            self.render_size = self.size
-        else:
-            u, v = np.meshgrid(np.arange(spec.width, dtype=np.float32), np.arange(spec.height, dtype=np.float32))
-            pixels = np.stack([u.ravel(), v.ravel()], -1)[:, None, :]
-            criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-9)
-            normal = cv2.undistortPoints(pixels, spec.matrix(), distortion, None, np.eye(3), np.eye(3), criteria)[:, 0, :]
-            half_w = int(np.ceil(np.abs(normal[:, 0]).max() * fx)) + 2
-            half_h = int(np.ceil(np.abs(normal[:, 1]).max() * fy)) + 2
-            self.render_size = (2 * half_w, 2 * half_h)
-            # the render's principal point is its centre, (size - 1) / 2 in pixel-centre coordinates
-            map_x = (normal[:, 0] * fx + half_w - 0.5).reshape(spec.height, spec.width)
-            map_y = (normal[:, 1] * fy + half_h - 0.5).reshape(spec.height, spec.width)
-            self.maps = (map_x.astype(np.float32), map_y.astype(np.float32))
-        self.fovy_deg = float(np.degrees(2 * np.arctan(self.render_size[1] / 2 / fy)))
-
-    def warp(self, image: np.ndarray) -> np.ndarray:
-        if self.maps is None:
-            return image
-        return cv2.remap(image, *self.maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-
-
 def hood_overlay(width: int, height: int, rows: int) -> tuple[np.ndarray, np.ndarray]:
     """The bonnet seen at the bottom of the frame: a mask (1 on the hood) and its dark paint
     with a soft reflection band; it bulges up in the middle, all within the last ``rows`` rows."""
@@ -151,13 +106,13 @@ def hood_overlay(width: int, height: int, rows: int) -> tuple[np.ndarray, np.nda
 
 def render_frames(clip: ClipTruth) -> Iterator[np.ndarray]:
     """The clip's frames (RGB uint8, height x width x 3), in order."""
-    lens = Lens(clip)
+    spec = clip.camera_spec()
+    lens = Lens(spec.width, spec.height, spec.matrix(), spec.distortion_params())
     with tempfile.TemporaryDirectory(prefix="clipgen_") as tmp:
         model = mujoco.MjModel.from_xml_string(scene_xml(clip, Path(tmp), lens.render_size, lens.fovy_deg))
     data = mujoco.MjData(model)
-    renderer = mujoco.Renderer(model, height=lens.render_size[1], width=lens.render_size[0])
+    renderer = DashcamRenderer(model, lens)
     mocap = {v.name: model.body_mocapid[model.body(v.name).id] for v in clip.vehicles[1:]}
-    cam_mocap = model.body_mocapid[model.body("dashcam").id]
     rows = clip.camera["hood_mask_rows"]
     hood = hood_overlay(*lens.size, rows) if rows else None
     times = clip.frame_times_s
@@ -168,35 +123,9 @@ def render_frames(clip: ClipTruth) -> Iterator[np.ndarray]:
                 x, y, yaw = v.track.at(t)
                 data.mocap_pos[mocap[v.name]] = (x, y, 0.0)
                 data.mocap_quat[mocap[v.name]] = (np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2))
-            data.mocap_pos[cam_mocap] = cam_poses[k, :3, 3]
-            data.mocap_quat[cam_mocap] = _mj_quat(cam_poses[k, :3, :3] @ CV_FROM_MJ_CAM)
-            mujoco.mj_kinematics(model, data)
-            mujoco.mj_camlight(model, data)
-            renderer.update_scene(data, camera="dashcam")
-            frame = cv2.GaussianBlur(lens.warp(renderer.render()), (0, 0), OPTICS_BLUR_PX)
+            frame = cv2.GaussianBlur(renderer.render(data, cam_poses[k]), (0, 0), OPTICS_BLUR_PX)
             if hood is not None:
                 frame = (frame * (1 - hood[0]) + hood[1] * hood[0]).astype(np.uint8)
             yield frame
     finally:
         renderer.close()
-
-
-def write_video(path: Path, frames: Iterator[np.ndarray], size: tuple[int, int], creation_utc: str) -> int:
-    """H.264 (yuv420p, constant 30 fps) mp4; returns the number of frames written."""
-    writer = imageio_ffmpeg.write_frames(
-        str(path),
-        size,
-        fps=FPS,
-        codec="libx264",
-        quality=None,
-        macro_block_size=8,
-        ffmpeg_log_level="error",
-        output_params=["-crf", str(VIDEO_CRF), "-preset", "medium", "-movflags", "+faststart", "-metadata", f"creation_time={creation_utc}"],
-    )
-    writer.send(None)
-    count = 0
-    for frame in frames:
-        writer.send(np.ascontiguousarray(frame))
-        count += 1
-    writer.close()
-    return count
