@@ -132,6 +132,17 @@ def bench(
     run_bench(clips or None, out, ctx.obj["quiet"], typer.echo)
 
 
+@app.command()
+def view(
+    run_dir: Annotated[Path, typer.Argument(help="The run folder.")],
+    web: Annotated[bool, typer.Option("--web", help="Serve the web viewer locally instead of the native one.")] = False,
+) -> None:
+    """Open a run's compare/recording.rrd in the Rerun viewer."""
+    from pipeline.viewer import open_recording
+
+    open_recording(run_dir, web)
+
+
 def _error(line: str, code: int) -> int:
     typer.echo(f"reenact: {line}", err=True)
     return code

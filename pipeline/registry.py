@@ -6,6 +6,7 @@ from typing import Any, Callable
 
 from stages import ingest, sfm, track
 from stages.artifacts import Run
+from stages.compare import stage as compare
 from stages.fuse import stage as fuse
 from stages.simulate import stage as simulate
 
@@ -40,6 +41,8 @@ STAGES: tuple[StageSpec, ...] = (
               "GTSAM smoother of SfM + GPS: metric trajectory"),
     StageSpec("simulate", simulate.run, simulate.SimulateConfig, ("ingest", "fuse"), (SCENE, "ego.trajectory", "vehicles."),
               "MuJoCo replay with the PD servo"),
+    StageSpec("compare", compare.run, compare.CompareConfig, ("ingest", "track", "sfm", "fuse", "simulate"), (SCENE, "video", "vehicles."),
+              "Rerun recording, real | simulated mp4, report"),
 )  # fmt: skip
 BY_NAME = {s.name: s for s in STAGES}
 

@@ -95,8 +95,11 @@ class DashcamRenderer:
         self.renderer.close()
 
 
-def write_video(path: Path, frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, metadata: Mapping[str, str] | None = None) -> int:
-    """H.264 (yuv420p, constant ``fps``) mp4 of RGB frames; returns the number of frames written."""
+def write_video(
+    path: Path, frames: Iterable[np.ndarray], size: tuple[int, int], fps: float, metadata: Mapping[str, str] | None = None, preset: str = "medium"
+) -> int:
+    """H.264 (yuv420p, constant ``fps``) mp4 of RGB frames; returns the number of frames written.
+    ``preset`` is x264's speed/size trade-off (same quality, CRF 22)."""
     tags = [arg for key, value in (metadata or {}).items() for arg in ("-metadata", f"{key}={value}")]
     writer = imageio_ffmpeg.write_frames(
         str(path),
@@ -107,7 +110,7 @@ def write_video(path: Path, frames: Iterable[np.ndarray], size: tuple[int, int],
         quality=None,
         macro_block_size=8,
         ffmpeg_log_level="error",
-        output_params=["-crf", str(VIDEO_CRF), "-preset", "medium", "-movflags", "+faststart", *tags],
+        output_params=["-crf", str(VIDEO_CRF), "-preset", preset, "-movflags", "+faststart", *tags],
     )
     writer.send(None)
     count = 0

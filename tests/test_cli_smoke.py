@@ -24,7 +24,7 @@ def test_version_prints_the_package_version():
     assert result.output.startswith("reenact 0.")
 
 
-@pytest.mark.parametrize("command", [[], ["run"], ["stage"], ["bench"]])
+@pytest.mark.parametrize("command", [[], ["run"], ["stage"], ["bench"], ["view"]])
 def test_help_is_available_everywhere(command):
     result = reenact(*command, "--help")
     assert result.exit_code == 0

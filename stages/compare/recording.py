@@ -1,0 +1,105 @@
+"""``compare/recording.rrd``: one Rerun recording on one timeline (``video_time``, seconds) with
+its blueprint built here: the dashcam frames with the simulated outlines beside the simulated
+view, a 3D view and a map of GPS, fused and simulated tracks, and time series."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import rerun as rr
+import rerun.blueprint as rrb
+
+from stages.compare.inputs import Inputs, tracking_error
+
+TIMELINE = "video_time"
+REAL, SIMULATED = "camera/real", "camera/simulated"
+GPS_COLOUR, OUTLIER_COLOUR, FUSED_COLOUR = (70, 130, 255), (255, 40, 40), (40, 200, 90)
+
+
+def vehicle_colours(inputs: Inputs) -> dict[str, tuple[int, int, int]]:
+    """One colour per vehicle, the same in every view and in the side-by-side video."""
+    palette = ((255, 140, 0), (230, 60, 200), (0, 200, 220), (240, 220, 0), (150, 90, 255), (255, 90, 90))
+    return {v.name: palette[i % len(palette)] for i, v in enumerate(inputs.vehicles)}
+
+
+def blueprint(inputs: Inputs) -> rrb.Blueprint:
+    """What the viewer opens on; only the views of what the run has."""
+    scenes = [rrb.Spatial3DView(origin="world", name="3D (ENU, Z up)"), rrb.MapView(origin="map", name="map")]
+    plots = [rrb.TimeSeriesView(origin=f"plots/{p}", name=name) for p, name in
+             (("speed", "speed (m/s)"), ("steer", "steering (rad)"), ("torque", "drive torque (N·m)"), ("tracking_error", "tracking error (m)"))]  # fmt: skip
+    rows = [rrb.Horizontal(*scenes), rrb.Horizontal(*plots)]
+    if inputs.has_video:
+        cameras = (rrb.Spatial2DView(origin=REAL, name="dashcam + simulated outlines"), rrb.Spatial2DView(origin=SIMULATED, name="simulated dashcam"))
+        rows.insert(0, rrb.Horizontal(*cameras))
+    return rrb.Blueprint(rrb.Vertical(*rows), rrb.TimePanel(state="collapsed"), collapse_panels=True)
+
+
+def _series(rec: rr.RecordingStream, entity: str, t_s: np.ndarray, values: np.ndarray, colour, name: str) -> None:
+    keep = np.isfinite(values)
+    if not keep.any():
+        return
+    rec.log(entity, rr.SeriesLines(colors=[colour], names=[name]), static=True)
+    rec.send_columns(entity, indexes=[rr.TimeColumn(TIMELINE, duration=t_s[keep])], columns=rr.Scalars.columns(scalars=values[keep]))
+
+
+class Recording:
+    """The recording being written to ``path`` (in the stage's staging folder)."""
+
+    def __init__(self, path: Path, inputs: Inputs):
+        self.rec = rr.RecordingStream("reenact", send_properties=False)
+        self.rec.save(path, default_blueprint=blueprint(inputs))
+        self.inputs = inputs
+        self.colours = vehicle_colours(inputs)
+
+    def log_static(self) -> None:
+        """Everything that is not a video frame: tracks, animated boxes and the time series."""
+        rec, inp = self.rec, self.inputs
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        gps = inp.gps
+        outlier = np.isin(np.round(gps["t_s"], 6), np.round(inp.stats.get("fuse", {}).get("gps_outlier_t_s", []), 6))
+        enu = np.column_stack([gps["e"], gps["n"], gps["u"]])
+        for entity, rows, colour in (("gps/kept", ~outlier, GPS_COLOUR), ("gps/outliers", outlier, OUTLIER_COLOUR)):
+            if rows.any():
+                rec.log(f"world/{entity}", rr.Points3D(enu[rows], colors=colour, radii=0.4), static=True)
+                rec.log(f"map/{entity}", rr.GeoPoints(lat_lon=np.column_stack([gps["lat"], gps["lon"]])[rows], colors=colour, radii=rr.Radius.ui_points(5)), static=True)
+        fused_xyz = inp.fused.world_from_vehicle[:, :3, 3]
+        self._track("fused", fused_xyz, FUSED_COLOUR)
+        _series(rec, "plots/speed/gps", gps["t_s"], gps["speed"], GPS_COLOUR, "GPS")
+        _series(rec, "plots/speed/fused", inp.fused.t_s, inp.fused.speed, FUSED_COLOUR, "fused")
+        for v in inp.vehicles:
+            colour = self.colours[v.name]
+            self._track(f"simulated/{v.name}", v.xyz, colour)
+            half = np.array([v.preset.length_m, v.preset.width_m, v.preset.height_m]) / 2
+            centre_x = v.box_corners()[:, 0].mean()
+            poses = v.world_from_vehicle(v.t_s)
+            centres = poses[:, :3, 3] + poses[:, :3, 0] * centre_x + poses[:, :3, 2] * half[2]
+            quats = np.column_stack([np.zeros((len(v.t_s), 2)), np.sin(np.unwrap(v.yaw) / 2), np.cos(np.unwrap(v.yaw) / 2)])  # xyzw
+            rec.log(f"world/simulated/{v.name}/box", rr.Boxes3D(half_sizes=[half], colors=[colour], labels=[v.name]), static=True)
+            rec.send_columns(f"world/simulated/{v.name}/box", indexes=[rr.TimeColumn(TIMELINE, duration=v.t_s)],
+                             columns=rr.Boxes3D.columns(centers=centres, quaternions=quats))  # fmt: skip
+            _series(rec, f"plots/speed/simulated_{v.name}", v.t_s, v.speed, colour, f"simulated {v.name}")
+            _series(rec, f"plots/steer/{v.name}", v.t_s, v.steer, colour, v.name)
+            _series(rec, f"plots/torque/{v.name}", v.t_s, v.torque, colour, v.name)
+            _series(rec, f"plots/tracking_error/{v.name}", *tracking_error(v, inp.fused, inp.ego), colour, v.name)
+
+    def _track(self, name: str, xyz: np.ndarray, colour) -> None:
+        self.rec.log(f"world/{name}/path", rr.LineStrips3D([xyz], colors=colour), static=True)
+        lat, lon, _ = self.inputs.enu.to_geodetic(xyz[:, 0], xyz[:, 1], xyz[:, 2])
+        self.rec.log(f"map/{name}", rr.GeoLineStrings(lat_lon=[np.column_stack([lat, lon])], colors=colour, radii=rr.Radius.ui_points(2)), static=True)
+
+    def log_frame(self, t_s: float, real_jpeg: bytes, simulated_jpeg: bytes | None, outlines: dict[str, list[np.ndarray]]) -> None:
+        """One video frame: both images and the outlines on the real one (empty ones clear the
+        previous frame's)."""
+        rec = self.rec
+        rec.set_time(TIMELINE, duration=t_s)
+        rec.log(f"{REAL}/image", rr.EncodedImage(contents=real_jpeg, media_type="image/jpeg"))
+        strips = [s for name in outlines for s in outlines[name]]
+        colours = [self.colours[name] for name in outlines for _ in outlines[name]]
+        rec.log(f"{REAL}/image/outlines", rr.LineStrips2D(strips, colors=colours or None))
+        if simulated_jpeg is not None:
+            rec.log(f"{SIMULATED}/image", rr.EncodedImage(contents=simulated_jpeg, media_type="image/jpeg"))
+
+    def close(self) -> None:
+        """Flush every message and the footer: the file is complete when this returns."""
+        self.rec.flush()
+        self.rec.disconnect()

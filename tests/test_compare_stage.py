@@ -1,0 +1,126 @@
+"""The compare stage on a GPS-only run (the whole pipeline) and on a tiny video run, and
+``reenact view``'s failure on a run without a recording."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import imageio_ffmpeg
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from conftest import assert_clean_failure, build_clip
+from pipeline.cli import main
+from stages.artifacts import Run, read_frame_times, read_json
+from stages.compare import stage as compare
+from stages.compare.inputs import read_inputs
+from stages.compare.overlay import project_outlines
+from stages.geometry import pose, rotation_z
+
+RERUN = Path(sys.executable).with_name("rerun")
+
+
+@pytest.fixture(scope="module")
+def gps_run(tmp_path_factory) -> Path:
+    """Every stage of a GPS-only clip, compare last."""
+    root = tmp_path_factory.mktemp("gps")
+    clip = build_clip(root / "clip", video=False, gps_t_s=np.arange(0, 20.0))
+    assert main(["--quiet", "run", str(clip), "--out", str(root / "run")]) == 0
+    return root / "run"
+
+
+@pytest.fixture(scope="module")
+def video_run(tmp_path_factory, gps_run) -> Run:
+    """A tiny video clip's ingest, with the fuse and simulate outputs of the GPS-only run of the
+    same GPS log (the tiny video is too short for SfM), and compare run on them."""
+    root = tmp_path_factory.mktemp("video")
+    clip = build_clip(root / "clip", gps_t_s=np.arange(0, 20.0))
+    assert main(["--quiet", "run", str(clip), "--out", str(root / "run"), "--until", "ingest"]) == 0
+    for stage in ("fuse", "simulate"):
+        shutil.copytree(gps_run / stage, root / "run" / stage)
+    run = Run(root / "run", quiet=True)
+    with run.writing("compare"):
+        result = compare.run(run, compare.CompareConfig())
+        run.write_json("compare", "stats.json", result)
+    return run
+
+
+def rows_per_entity(path: Path) -> dict[str, int]:
+    """Rows on the timeline (static rows left out) of every entity of a recording."""
+    rows: dict[str, int] = {}
+    for line in RrdReader(path).store().summary().splitlines():
+        entity, count, static = re.match(r"(\S+)\s+rows=(\d+)\s+static=(\w+)", line).groups()
+        rows[entity] = rows.get(entity, 0) + (int(count) if static == "False" else 0)
+    return rows
+
+
+def verify(path: Path) -> None:
+    done = subprocess.run([RERUN, "rrd", "verify", path], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+
+
+def test_a_gps_only_run_gets_its_recording_and_report(gps_run):
+    assert read_json(gps_run / "run.json")["stages"]["compare"]["status"] == "done"
+    folder = gps_run / "compare"
+    verify(folder / "recording.rrd")
+    rows = rows_per_entity(folder / "recording.rrd")
+    for entity in ("/world/fused/path", "/world/gps/kept", "/map/fused", "/map/simulated/ego", "/world/simulated/ego/box"):
+        assert entity in rows
+    for plot in ("speed/gps", "speed/fused", "speed/simulated_ego", "steer/ego", "torque/ego", "tracking_error/ego"):
+        assert rows[f"/plots/{plot}"] > 0, plot
+    assert not any(e.startswith("/camera") for e in rows)
+    stats = read_json(folder / "stats.json")
+    assert stats["video_frames"] == 0 and "no video" in stats["no_video"]
+    assert not (folder / "comparison.mp4").exists()
+    report = (folder / "report.md").read_text()
+    for plot in stats["plots"]:
+        assert f"]({plot})" in report and (folder / plot).stat().st_size > 1000
+
+
+def test_a_video_run_records_every_frame_and_writes_the_side_by_side_video(video_run):
+    folder = video_run.root / "compare"
+    verify(folder / "recording.rrd")
+    frames = len(read_frame_times(video_run))
+    rows = rows_per_entity(folder / "recording.rrd")
+    for entity in ("/camera/real/image", "/camera/real/image/outlines", "/camera/simulated/image"):
+        assert rows[entity] == frames, entity
+    capture = cv2.VideoCapture(str(folder / "comparison.mp4"))
+    decoded = 0
+    while capture.read()[0]:
+        decoded += 1
+    assert decoded == frames == read_json(folder / "stats.json")["video_frames"]
+    assert capture.get(cv2.CAP_PROP_FPS) == pytest.approx(30.0, abs=0.01)
+    reader = imageio_ffmpeg.read_frames(str(folder / "comparison.mp4"))
+    meta = next(reader)
+    reader.close()
+    assert meta["codec"].startswith("h264") and meta["size"] == (2 * 160, 96)
+
+
+def test_a_vehicle_ahead_is_outlined_where_the_camera_looks(video_run):
+    """A vehicle 15 m straight ahead of the ego: its box projects inside the image, around the
+    principal point's column and below the horizon."""
+    inputs = read_inputs(video_run)
+    ego = inputs.vehicles[0]
+    t_s = inputs.frame_t_s
+    ahead = inputs.fused.world_from_vehicle[0] @ pose(rotation_z(0.0), [15.0, 0.0, 0.0])
+    other = replace(ego, name="ahead", t_s=np.array([t_s[0] - 1, t_s[-1] + 1]), xyz=np.tile(ahead[:3, 3], (2, 1)),
+                    yaw=np.full(2, np.arctan2(ahead[1, 0], ahead[0, 0])))  # fmt: skip
+    outlines = project_outlines(replace(inputs, vehicles=(ego, other)), t_s[:1])[0]
+    assert set(outlines) == {"ahead"}
+    pixels = np.concatenate(outlines["ahead"])
+    assert abs(pixels[:, 0].mean() - inputs.camera.cx) < 10
+    assert pixels[:, 1].max() > inputs.camera.cy and (pixels >= 0).all() and (pixels[:, 0] < 160).all()
+
+
+def test_a_jpeg_quality_out_of_range_is_refused(gps_run, cli):
+    assert_clean_failure(cli("--quiet", "stage", "compare", gps_run, "--set", "jpeg_quality=0"), "jpeg_quality")
+
+
+def test_view_without_a_recording_is_one_clean_line(tmp_path, cli):
+    assert_clean_failure(cli("view", tmp_path), str(tmp_path / "compare" / "recording.rrd"))
