@@ -4,26 +4,35 @@ Each control step reads every vehicle's state (arrays with one entry a vehicle),
 controller for the commands of its vehicles (arrays again: no loop over vehicles), applies them
 and steps the physics ``world.nstep`` times. The controllers keep their memory in the world's
 ``mjData`` (see :mod:`world`), so a rollout from the state another one ended in continues it
-exactly: a run split anywhere gives the same samples as the run in one piece.
+exactly: a run split anywhere gives the same samples as the run in one piece (a contact event
+open at the split is reported by both halves as two).
+
+Release at contact (DESIGN.md "Release at contact"): after every physics step the crash contacts
+are read (:mod:`contacts`); from a vehicle's first one its driver no longer follows the input but
+does what ``after_contact`` says: ``brake`` (full brakes, steering held), ``roll`` (no torque,
+steering held) or ``hold`` (keep following, for comparison). A world with fewer than two crash
+bodies is stepped ``nstep`` at a time, unwatched.
 """
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Literal, Protocol
 
 import mujoco
 import numpy as np
 
-from stages.simulate.actuation import Commands
+from stages.simulate.actuation import STEER_SLOT, Commands
+from stages.simulate.contacts import ContactMonitor
 from stages.simulate.vehicle import VehicleStates
-from stages.simulate.world import World
+from stages.simulate.world import RELEASED_SLOT, World
 from stages.trajectory import Trajectory
 
 X, SPEED = 0, 4
 """Rows of :meth:`Fleet.state_array` that tell a diverged simulation."""
-STEER, TORQUE, PENETRATION = 6, 7, 8
+STEER, TORQUE, PENETRATION, RELEASED = 6, 7, 8, 9
 """Rows of the log after the six state rows."""
+AfterContact = Literal["brake", "roll", "hold"]
 
 
 class Controller(Protocol):
@@ -47,6 +56,13 @@ class Drive(Trajectory):
     """Commanded drive (> 0) or brake (< 0) torque, summed over the wheels."""
     penetration_m: np.ndarray
     """Deepest tyre penetration into the ground after each control step (sampled at the control rate)."""
+    released: np.ndarray
+    """Whether the driver had been released at a contact before the step (bool)."""
+
+    @property
+    def release_t_s(self) -> float | None:
+        """The first control step after its first contact, or None."""
+        return float(self.t_s[np.argmax(self.released)]) if self.released.any() else None
 
 
 @dataclass(frozen=True)
@@ -57,6 +73,8 @@ class Rollout:
     """The physics became non-finite; the drives end where it did."""
     state: np.ndarray
     """The world's state after the last step: a rollout from it continues this one."""
+    collisions: list[dict]
+    """The contact events (``simulate/collisions.json`` entries, see :mod:`contacts`)."""
 
 
 def _groups(world: World, controllers: Sequence[Controller]) -> list[tuple[Controller, np.ndarray]]:
@@ -67,7 +85,35 @@ def _groups(world: World, controllers: Sequence[Controller]) -> list[tuple[Contr
     return groups
 
 
-def rollout(world: World, state: np.ndarray, controllers: Sequence[Controller], t_end_s: float) -> Rollout:
+def _release(world: World, after_contact: AfterContact, released: np.ndarray, held_steer: np.ndarray,
+             memory: np.ndarray, steer: np.ndarray, torque: np.ndarray, hold: np.ndarray) -> None:
+    """Replace the commands of the ``released`` vehicles by what ``after_contact`` says (in place)."""
+    if after_contact == "hold" or not released.any():
+        return
+    steer[released] = memory[STEER_SLOT, released] = held_steer[released]
+    hold[released] = False
+    torque[released] = -world.fleet.max_brake_nm.sum(axis=1)[released] if after_contact == "brake" else 0.0
+
+
+def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int, memory: np.ndarray) -> None:
+    """One control step of physics; vehicles in a crash contact are marked released."""
+    if not monitor.active:
+        mujoco.mj_step(world.model, data, nstep=world.nstep)
+        return
+    for i in range(world.nstep):
+        mujoco.mj_step(world.model, data)
+        touching = monitor.observe(data, k * world.nstep + i)
+        if touching is not None:
+            memory[RELEASED_SLOT, touching] = 1.0
+
+
+def rollout(
+    world: World,
+    state: np.ndarray,
+    controllers: Sequence[Controller],
+    t_end_s: float,
+    after_contact: AfterContact = "brake",
+) -> Rollout:
     """Run ``world`` from ``state`` through the control step at ``t_end_s``, driven by ``controllers``.
 
     The first sample is the control step at the state's time; a rollout from the returned
@@ -81,30 +127,35 @@ def rollout(world: World, state: np.ndarray, controllers: Sequence[Controller], 
         raise ValueError(f"steps {first}..{stop - 1} are outside the world's clock of {world.n_steps} steps")
     fleet, memory, n = world.fleet, world.memory(data), len(world)
     steer, torque, hold = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
-    log = np.full((stop - first, PENETRATION + 1, n), np.nan)
+    log = np.full((stop - first, RELEASED + 1, n), np.nan)
+    monitor = ContactMonitor(world)
     done, diverged = 0, False
     for k in range(first, stop):
         s = fleet.state_array(data)
         if not np.isfinite(s[[X, SPEED]]).all():
             diverged = True
             break
+        released, held_steer = memory[RELEASED_SLOT] > 0, memory[STEER_SLOT].copy()
         for controller, idx in groups:
             mem = memory[:, idx]
             steer[idx], torque[idx], hold[idx] = controller.command(k, VehicleStates(*s[:, idx]), mem)
             memory[:, idx] = mem
+        _release(world, after_contact, released, held_steer, memory, steer, torque, hold)
         fleet.apply(data, steer, torque, hold)
-        mujoco.mj_step(world.model, data, nstep=world.nstep)
+        world.set_collisions(k)
+        _physics(world, data, monitor, k, memory)
         row = log[done]
         row[:STEER] = s
-        row[STEER], row[TORQUE], row[PENETRATION] = steer, torque, world.penetration_m(data)
+        row[STEER], row[TORQUE], row[PENETRATION], row[RELEASED] = steer, torque, world.penetration_m(data), released
         done += 1
+    monitor.close(data)
     t_s, log = world.t_s(first, first + done), log[:done]
     drives = tuple(
         Drive(
             t_s=t_s, x=log[:, 0, v], y=log[:, 1, v], z=log[:, 2, v], yaw=np.unwrap(log[:, 3, v]), speed=log[:, 4, v],
             yaw_rate_rad_s=log[:, 5, v], steer_rad=log[:, STEER, v], torque_nm=log[:, TORQUE, v],
-            penetration_m=log[:, PENETRATION, v],
+            penetration_m=log[:, PENETRATION, v], released=log[:, RELEASED, v] > 0,
         )  # fmt: skip
         for v in range(n)
     )
-    return Rollout(drives, diverged, world.save_state(data))
+    return Rollout(drives, diverged, world.save_state(data), monitor.report())

@@ -1,10 +1,15 @@
-"""One vehicle driven along one trajectory: its world, its rollout, and what it measured.
+"""Vehicles driven along their trajectories in one world: the rollout, and what it measured.
 
-``simulate_vehicle`` needs no run folder: tests, the benchmark and the stage all call it. It builds
-a :class:`World` of one vehicle, settles it and rolls it out (:mod:`world`, :mod:`rollout`).
+``simulate_scene`` and ``simulate_vehicle`` (a scene of one) need no run folder: tests, the
+benchmark and the stage call them. They build one :class:`World` of every vehicle and the
+obstacles, settle it and roll it out (:mod:`world`, :mod:`rollout`), every vehicle driven by the
+same kind of controller and released at its first contact (DESIGN.md "Release at contact"). The
+tracking errors are measured against each input as given, and split at the vehicle's release:
+after it the input is what the crash is judged against, not what the car followed.
 """
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, fields
@@ -18,7 +23,8 @@ from stages.simulate.leadin import LeadIn, with_lead_in
 from stages.simulate.metrics import TrackingErrors, errors_against
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference, build_reference, denoised
-from stages.simulate.rollout import Drive, rollout
+from stages.scene import ObstacleSpec
+from stages.simulate.rollout import AfterContact, Drive, rollout
 from stages.simulate.servo import PDServo, ServoGains
 from stages.simulate.stanley import Stanley, StanleyGains
 from stages.simulate.vehicle import BrakeMode
@@ -41,6 +47,10 @@ class SimulationOutput(Drive):
 
     input_start: int
     errors: TrackingErrors
+    errors_before_contact: TrackingErrors | None
+    """Against the input's samples before the vehicle's release (None: none before it)."""
+    errors_after_contact: TrackingErrors | None
+    """Against the input's samples from the release on (None: never released)."""
     max_penetration_m: float
     max_lateral_accel_m_s2: float
     infeasible: list[FeasibilityIssue]
@@ -79,9 +89,49 @@ def reference_for(traj: Trajectory, preset: VehiclePreset, lead: LeadIn, dt_s: f
     return build_reference(with_lead_in(denoised(traj), lead, dt_s), preset.wheelbase_m, dt_s)
 
 
-def simulate_vehicle(
-    traj: Trajectory,
-    preset: VehiclePreset,
+@dataclass(frozen=True)
+class SceneVehicle:
+    """A vehicle to simulate: its name, preset and input trajectory."""
+
+    name: str
+    preset: VehiclePreset
+    traj: Trajectory
+
+
+@dataclass(frozen=True)
+class SceneOutput:
+    vehicles: tuple[SimulationOutput, ...]
+    """One a vehicle, in the order given."""
+    collisions: list[dict]
+    """The contact events (see :mod:`contacts`)."""
+
+
+def on_clock(traj: Trajectory, t_clock_s: float, dt_s: float) -> Trajectory:
+    """``traj`` starting at the first time on the clock ``t_clock_s + k * dt_s`` within it, its
+    first sample interpolated there, so its lead-in and reference lie on the world's clock."""
+    t0_s = t_clock_s + dt_s * math.ceil((traj.t_s[0] - t_clock_s) / dt_s - 1e-9)
+    if abs(t0_s - traj.t_s[0]) < 1e-9:
+        return traj
+    later = traj.t_s > t0_s + 1e-9
+    head = [np.interp(t0_s, traj.t_s, getattr(traj, f.name)) for f in fields(Trajectory)]
+    return Trajectory(*(np.concatenate([[h], getattr(traj, f.name)[later]]) for h, f in zip(head, fields(Trajectory))))
+
+
+def _errors_split(drive: Drive, traj: Trajectory) -> tuple[TrackingErrors | None, TrackingErrors | None]:
+    """The errors before and from the vehicle's release, each None where the input has no samples."""
+    release_t_s = drive.release_t_s
+    if release_t_s is None:
+        return errors_against(drive, traj), None
+    after = traj.t_s >= release_t_s
+    return (
+        errors_against(drive, traj.take(~after)) if (~after).any() else None,
+        errors_against(drive, traj.take(after)) if (after & (traj.t_s <= drive.t_s[-1])).any() else None,
+    )
+
+
+def simulate_scene(
+    vehicles: Sequence[SceneVehicle],
+    obstacles: Sequence[ObstacleSpec] = (),
     controller: ControllerName = "pd_servo",
     *,
     lookahead_s: float = DEFAULT_LOOKAHEAD_S,
@@ -89,22 +139,49 @@ def simulate_vehicle(
     control_rate_hz: float = DEFAULT_CONTROL_RATE_HZ,
     lead: LeadIn = LeadIn(),
     gains: ServoGains | StanleyGains | None = None,
-    name: str = "ego",
     brakes: BrakeMode = "abs",
-) -> SimulationOutput:
-    """Drive ``preset`` along ``traj`` (after a lead-in) and measure how well it followed."""
+    after_contact: AfterContact = "brake",
+) -> SceneOutput:
+    """Drive every vehicle along its trajectory (after its lead-in) in one world with the
+    obstacles, each released at its first contact, and measure how well each followed.
+
+    The clock is the first vehicle's: the others' inputs start at its next step (:func:`on_clock`).
+    """
     started = time.perf_counter()
     dt_s = physics_steps_per_control(timestep_s, control_rate_hz) * timestep_s
-    ref = reference_for(traj, preset, lead, dt_s)
-    world = World([WorldVehicle(name, preset, ref)], timestep_s=timestep_s, control_rate_hz=control_rate_hz, brakes=brakes)
-    state = world.start_state([min(lead.initial_speed_m_s, float(traj.speed[0]))])
-    run = rollout(world, state, [make_controller(controller, world, [0], lookahead_s, gains)], world.end_s)
-    drive = run.drives[0]
-    input_start = world.step_at(float(traj.t_s[0]))  # after the lead-in's samples
-    lateral = np.abs(drive.speed[input_start:] * drive.yaw_rate_rad_s[input_start:])
-    return SimulationOutput(
-        **{f.name: getattr(drive, f.name) for f in fields(Drive)}, input_start=input_start,
-        errors=errors_against(drive, traj), max_penetration_m=float(drive.penetration_m.max(initial=0.0)),
-        max_lateral_accel_m_s2=float(lateral.max(initial=0.0)), infeasible=find_infeasible(traj, preset),
-        diverged=run.diverged, wall_time_s=time.perf_counter() - started, ground=world.ground, mjcf=world.mjcf,
+    clock_s = float(vehicles[0].traj.t_s[0])
+    inputs = [on_clock(v.traj, clock_s, dt_s) for v in vehicles]
+    world = World(
+        [WorldVehicle(v.name, v.preset, reference_for(t, v.preset, lead, dt_s), float(t.t_s[0])) for v, t in zip(vehicles, inputs)],
+        obstacles, timestep_s=timestep_s, control_rate_hz=control_rate_hz, brakes=brakes,
     )  # fmt: skip
+    state = world.start_state([min(lead.initial_speed_m_s, float(t.speed[0])) for t in inputs])
+    controllers = [make_controller(controller, world, range(len(world)), lookahead_s, gains)]
+    run = rollout(world, state, controllers, world.end_s, after_contact)
+    wall_time_s = time.perf_counter() - started
+    outputs = []
+    for v, traj, drive in zip(vehicles, inputs, run.drives):
+        input_start = world.step_at(float(traj.t_s[0]))  # after the lead-in's samples
+        lateral = np.abs(drive.speed[input_start:] * drive.yaw_rate_rad_s[input_start:])
+        before, after = _errors_split(drive, v.traj)
+        outputs.append(SimulationOutput(
+            **{f.name: getattr(drive, f.name) for f in fields(Drive)}, input_start=input_start,
+            errors=errors_against(drive, v.traj), errors_before_contact=before, errors_after_contact=after,
+            max_penetration_m=float(drive.penetration_m.max(initial=0.0)), max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
+            infeasible=find_infeasible(v.traj, v.preset), diverged=run.diverged, wall_time_s=wall_time_s,
+            ground=world.ground, mjcf=world.mjcf,
+        ))  # fmt: skip
+    return SceneOutput(tuple(outputs), run.collisions)
+
+
+def simulate_vehicle(
+    traj: Trajectory,
+    preset: VehiclePreset,
+    controller: ControllerName = "pd_servo",
+    *,
+    name: str = "ego",
+    **settings,
+) -> SimulationOutput:
+    """Drive ``preset`` along ``traj`` (after a lead-in) alone and measure how well it followed;
+    ``settings`` are those of :func:`simulate_scene`."""
+    return simulate_scene([SceneVehicle(name, preset, traj)], (), controller, **settings).vehicles[0]

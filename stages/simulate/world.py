@@ -4,8 +4,8 @@ A :class:`World` is built from its vehicles (each a name, a preset and the :clas
 is to follow) and the scene's static obstacles. Its MJCF is written and compiled once; the handles
 of each vehicle's joints and actuators are gathered into arrays (:class:`Fleet`). Everything that
 changes while it runs lives in ``mjData``: the physics and, in ``mjData.userdata``, the
-controllers' memory (MEMORY_SLOTS rows, one entry a vehicle: the rate-limited steering angle and
-the PD servo's two integrators). So :meth:`World.save_state` (``mj_getState`` with
+controllers' memory (MEMORY_SLOTS rows, one entry a vehicle: the rate-limited steering angle,
+the PD servo's two integrators, and whether the vehicle has been released at a contact). So :meth:`World.save_state` (``mj_getState`` with
 ``mjSTATE_INTEGRATION``) holds all a rollout needs to continue, and a rollout from a saved state
 reproduces the run it was saved from.
 
@@ -13,6 +13,8 @@ The clock counts control steps of ``dt_s`` (a whole number of physics steps) fro
 reference's first sample, and every reference must lie on that grid: inputs that start at the
 same time, or a whole number of control steps apart, do (their lead-ins are whole steps long).
 Before its reference starts a vehicle waits at its first sample; past its end it aims at its last.
+A vehicle's crash geoms (shell, cabin, bumper parts) collide only from its input's start on: the
+lead-ins are hypothetical, and two of them may cross each other or an obstacle.
 
 The MJCF comes from the string builder of :mod:`vehicle`, which writes values to six digits; the
 results depend on that rounding (at full precision the stage's trajectories move by ~1e-7 m), so a
@@ -21,6 +23,7 @@ move to ``mujoco.MjSpec`` has to keep it or accept new reference results.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -36,8 +39,12 @@ DEFAULT_TIMESTEP_S = 0.002
 DEFAULT_CONTROL_RATE_HZ = 100.0
 SETTLE_S = 0.3
 """Suspension settling before the clock starts, with the brakes on, so spawning leaves no bounce."""
-MEMORY_SLOTS = 3
+MEMORY_SLOTS = 4
 """Rows of controller memory per vehicle in ``mjData.userdata``."""
+RELEASED_SLOT = 3
+"""The memory row that is 1 once the vehicle has touched another vehicle or an obstacle."""
+CRASH_PARTS = ("shell", "cabin", "bumper_left", "bumper_centre", "bumper_right")
+"""A vehicle's geoms that collide with other vehicles and obstacles."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
 """Everything ``mj_step`` reads: time, positions, velocities, warm start, controls, user data."""
 CLOCK_TOLERANCE_S = 1e-6
@@ -50,6 +57,8 @@ class WorldVehicle:
     name: str
     preset: VehiclePreset
     reference: Reference
+    input_t0_s: float = -math.inf
+    """When its input starts (after the lead-in): its crash geoms collide from then on."""
 
 
 def physics_steps_per_control(timestep_s: float, control_rate_hz: float) -> int:
@@ -86,12 +95,20 @@ class World:
         """The last control step of any vehicle's input."""
         self.ground = ground_along_path(*(np.concatenate([getattr(r, c) for r in refs]) for c in ("x", "y", "z")))
         poses = [(f"{v.name}/", v.preset, (r.x[0], r.y[0], r.z[0]), float(r.yaw[0])) for v, r in zip(vehicles, refs)]
-        self.mjcf = world_mjcf(poses, self.ground, timestep_s, obstacles, MEMORY_SLOTS * len(refs))
+        self.obstacles = tuple(obstacles)
+        self.mjcf = world_mjcf(poses, self.ground, timestep_s, self.obstacles, MEMORY_SLOTS * len(refs))
         self.model = mujoco.MjModel.from_xml_string(self.mjcf)
         self.fleet = Fleet(self.model, [p[0] for p in poses], [v.preset for v in self.vehicles], brakes)
         self.tyre_vehicle = np.full(self.model.ngeom, -1)
         """Per geom id, the index of the vehicle whose tyre it is, else -1."""
         self.tyre_vehicle[self.fleet.tyre_geoms] = np.arange(len(refs))[:, None]
+        self.crash_geoms = np.array([[self.model.geom(f"{v.name}/{part}").id for part in CRASH_PARTS] for v in self.vehicles])
+        """(n, len(CRASH_PARTS)): each vehicle's crash geom ids."""
+        self.obstacle_geoms = np.array([self.model.geom(f"obstacle/{o.name}").id for o in self.obstacles], dtype=int)
+        self.crash_bits = self.model.geom_contype[self.crash_geoms].copy()
+        input_t0_s = np.array([v.input_t0_s for v in self.vehicles])
+        self.collides_from_step = np.ceil(np.maximum(input_t0_s - self.t0_s, 0.0) / self.dt_s - 1e-9).astype(int)
+        """Per vehicle, the first control step at which its crash geoms collide."""
 
     def __len__(self) -> int:
         return len(self.vehicles)
@@ -116,6 +133,15 @@ class World:
             rows = rows_of(self.vehicles[v])
             tables.append(rows[:, np.clip(np.arange(self.n_steps) - self.start_step[v], 0, rows.shape[1] - 1)])
         return np.ascontiguousarray(np.stack(tables, axis=-1).transpose(1, 0, 2))
+
+    def set_collisions(self, k: int) -> None:
+        """Let the crash geoms of the vehicles whose input has started by control step ``k`` collide.
+
+        A model parameter, like the brakes: every rollout sets it from its clock before stepping.
+        """
+        bits = np.where((k >= self.collides_from_step)[:, None], self.crash_bits, 0)
+        self.model.geom_contype[self.crash_geoms] = bits
+        self.model.geom_conaffinity[self.crash_geoms] = bits
 
     def save_state(self, data: mujoco.MjData) -> np.ndarray:
         state = np.empty(mujoco.mj_stateSize(self.model, STATE_SPEC))
@@ -142,6 +168,7 @@ class World:
         """
         data = mujoco.MjData(self.model)
         fleet, n = self.fleet, len(self)
+        self.set_collisions(0)  # lead-ins may start inside each other
         x, y, z, yaw = (np.array([getattr(v.reference, c)[0] for v in self.vehicles]) for c in ("x", "y", "z", "yaw"))
         fleet.spawn(data, x, y, z, yaw, np.zeros(n))
         fleet.apply(data, np.zeros(n), np.zeros(n), np.ones(n, bool))
