@@ -7,6 +7,7 @@ import pytest
 from pipeline.evaluation import trajectory as metrics
 from pipeline.evaluation.fuse import time_sync_error
 from pipeline.evaluation.ground_truth import crash_facts, gps_truth, vehicle_truth
+from pipeline.registry import STAGES
 from stages.artifacts import read_json
 from stages.fuse import FuseConfig
 
@@ -29,9 +30,7 @@ def fused_errors(clip, run) -> metrics.TrajectoryErrors:
 def test_every_stage_finishes(pipeline_run):
     _, run = pipeline_run
     manifest = read_json(run.root / "run.json")
-    assert {k: v["status"] for k, v in manifest["stages"].items()} == dict.fromkeys(
-        ("ingest", "track", "sfm", "fuse", "simulate"), "done"
-    )
+    assert {k: v["status"] for k, v in manifest["stages"].items()} == dict.fromkeys((s.name for s in STAGES), "done")
 
 
 def test_the_fused_trajectory_is_as_good_as_the_gps_bias_allows(pipeline_run):
