@@ -8,6 +8,7 @@ not descended into (their versions are part of the fingerprint instead).
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import inspect
 import modulefinder
@@ -26,6 +27,7 @@ class _ProjectFinder(modulefinder.ModuleFinder):
         return super().find_module(name, path, parent)
 
 
+@functools.cache  # which modules a stage imports is fixed for a process; their bytes are read each time
 def project_modules(source: Path) -> list[Path]:
     """The files of ``source`` and of every project module it imports, transitively (imports
     inside functions included), sorted."""

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import hashlib
 import json
 import platform
@@ -45,13 +46,18 @@ def fingerprint(*parts: Any) -> str:
 
 
 def package_versions() -> dict[str, str]:
+    return dict(_package_versions())
+
+
+@functools.cache  # installed versions do not change under a running process; reading them costs ~30 ms
+def _package_versions() -> tuple[tuple[str, str], ...]:
     found = {"python": platform.python_version(), "reenact": __version__}
     for name in PACKAGES:
         try:
             found[name] = version(name)
         except PackageNotFoundError:
             found[name] = "not installed"
-    return found
+    return tuple(found.items())
 
 
 class Manifest:

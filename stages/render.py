@@ -2,17 +2,14 @@
 stage (the simulated dashcam view) and the sample generator (the clips themselves)."""
 from __future__ import annotations
 
-import os
 from pathlib import Path
 from typing import Iterable, Mapping
 
-os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported: headless rendering
-
-import cv2  # noqa: E402
-import imageio_ffmpeg  # noqa: E402
-import mujoco  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.spatial.transform import Rotation  # noqa: E402
+import cv2
+import imageio_ffmpeg
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
 
 CV_FROM_MJ_CAM = np.diag([1.0, -1.0, -1.0])
 """MuJoCo cameras look along -z with +y up; OpenCV along +z with +y down."""

@@ -23,7 +23,7 @@ from pipeline.codehash import PROJECT_ROOT
 from stages.artifacts import Run
 
 GPS_ONLY_DRIVE_S = np.arange(0.0, 20.0)
-LONG_DRIVE_S = np.arange(0.0, 300.0)
+LONG_DRIVE_S = np.arange(0.0, 120.0)
 """Long enough that the simulate stage takes seconds, so a signal lands while it writes."""
 
 
@@ -41,10 +41,11 @@ def no_staging_left(out: Path) -> bool:
 
 @pytest.fixture
 def finished_run(make_clip, cli, tmp_path):
-    """A GPS-only clip run through every stage: (clip, run folder)."""
+    """A GPS-only clip run up to the simulation (compare, whose plots cost most, is not needed
+    here): (clip, run folder)."""
     clip = make_clip(video=False, gps_t_s=GPS_ONLY_DRIVE_S)
     out = tmp_path / "run"
-    assert cli("--quiet", "run", clip, "--out", out).code == 0
+    assert cli("--quiet", "run", clip, "--out", out, "--until", "simulate").code == 0
     return clip, out
 
 

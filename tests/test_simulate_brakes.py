@@ -1,12 +1,11 @@
 """Brakes on all four wheels: a split per preset, ABS by default, locked wheels selectable."""
 from __future__ import annotations
 
-from pathlib import Path
-
 import mujoco
 import numpy as np
 import pytest
 
+from conftest import SAMPLE_VIDEOS
 from pipeline.evaluation.ground_truth import vehicle_truth
 from stages.simulate.ground import Ground
 from stages.simulate.presets import PRESETS
@@ -83,7 +82,7 @@ def test_abs_holds_each_brake_below_its_tyres_grip():
 
 
 def test_rear_end_emergency_stop_before_contact_is_feasible():
-    truth = vehicle_truth(Path("sample_videos/rear_end"), until_first_contact=True)
+    truth = vehicle_truth(SAMPLE_VIDEOS / "rear_end", until_first_contact=True)
     out = simulate_vehicle(truth, SEDAN)
     assert not [i for i in out.infeasible if i.reason == "braking"]
     assert out.errors.max_m < 0.05
