@@ -240,7 +240,8 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
             raise InputError(where, f"stage '{spec.name}' stopped: {exc.strerror or exc}; its previous output is kept") from None
         raise
     manifest.set_stage(spec.name, status="done", **_summary(record))
-    _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")
+    if output is None or output["fingerprint"] != key:  # a forced re-run of the same inputs changes nothing downstream
+        _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")
     report(f"{spec.name}: done in {wall_time_s:.2f} s -> {run.root / spec.name}")
     for warning in stats.get("warnings", []):  # what changes the result is said, not only recorded
         log.warning("%s: warning: %s", spec.name, warning)

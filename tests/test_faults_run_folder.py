@@ -121,6 +121,13 @@ def test_a_successful_override_is_recorded_and_makes_later_stages_stale(finished
     assert statuses(out)["fuse"] == "stale"
 
 
+def test_a_forced_rerun_of_unchanged_inputs_leaves_later_stages_done(finished_run, cli):
+    clip, out = finished_run
+    assert cli("--quiet", "stage", "ingest", out, "--force").code == 0
+    assert statuses(out)["fuse"] == statuses(out)["simulate"] == "done"
+    assert cli("--quiet", "stage", "simulate", out).code == 0
+
+
 def test_a_stage_without_its_upstream_output_refuses(make_clip, cli, tmp_path):
     clip, out = make_clip(), tmp_path / "run"
     assert cli("--quiet", "run", clip, "--out", out, "--until", "ingest").code == 0
