@@ -357,6 +357,32 @@ class KeyframePoses(Columns):
         return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)))
 
 
+@dataclass(frozen=True)
+class SfmPoints(Columns):
+    """The 3-D points of ``sfm/model/<id>/`` in model units, with their colours and how many
+    images see each."""
+
+    xyz: np.ndarray
+    rgb: np.ndarray
+    track_length: np.ndarray
+
+
+def read_sfm_points(run: Run, model_id: int) -> SfmPoints:
+    """The points of one SfM model (none when its folder is absent)."""
+    folder = run.path("sfm", f"model/{model_id}")
+    if not folder.is_dir():
+        return SfmPoints(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, int))
+    import pycolmap
+
+    with _damaged_artifact(folder):
+        points = list(pycolmap.Reconstruction(str(folder)).points3D.values())
+    return SfmPoints(
+        np.array([p.xyz for p in points]).reshape(-1, 3),
+        np.array([p.color for p in points], np.uint8).reshape(-1, 3),
+        np.array([p.track.length() for p in points], int),
+    )
+
+
 POSE_COLUMNS = ("frame", "t_s", "model", "qw", "qx", "qy", "qz", "tx", "ty", "tz")
 
 

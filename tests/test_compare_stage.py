@@ -146,3 +146,36 @@ def test_a_jpeg_quality_out_of_range_is_refused(gps_run, cli):
 
 def test_view_without_a_recording_is_one_clean_line(tmp_path, cli):
     assert_clean_failure(cli("view", tmp_path), str(tmp_path / "compare" / "recording.rrd"))
+
+
+def _hfield_surface_m(model, xy: np.ndarray) -> np.ndarray:
+    """The ground's height under each (x, y), by a ray straight down."""
+    import mujoco
+
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    geomid = np.zeros(1, np.int32)
+    return np.array([20.0 - mujoco.mj_ray(model, data, np.array([x, y, 20.0]), np.array([0, 0, -1.0]), None, 1, -1, geomid) for x, y in xy])
+
+
+def test_the_displayed_ground_is_coarser_but_within_its_tolerance_of_the_simulated_one():
+    import mujoco
+
+    from stages.compare import simview
+
+    def spec():
+        s = mujoco.MjSpec()
+        yy, xx = np.meshgrid(np.linspace(0, 1, 201), np.linspace(0, 1, 241), indexing="ij")
+        heights = 0.6 * np.sin(3 * xx) * np.cos(2 * yy) + 0.05 * xx  # a gentle hill, metres
+        s.add_hfield(name="ground", nrow=201, ncol=241, size=[120, 100, float(np.ptp(heights)), 1], userdata=heights.ravel().tolist())
+        s.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="ground", pos=[0, 0, -3.0])
+        return s
+
+    simulated = spec().compile()
+    displayed_spec = spec()
+    simview._coarse_ground(displayed_spec)
+    displayed = displayed_spec.compile()
+    xy = np.random.default_rng(1).uniform([-110, -90], [110, 90], (300, 2))
+    gap_m = np.abs(_hfield_surface_m(displayed, xy) - _hfield_surface_m(simulated, xy))
+    assert displayed.hfield_nrow[0] * displayed.hfield_ncol[0] <= simulated.hfield_nrow[0] * simulated.hfield_ncol[0] / 4
+    assert gap_m.max() <= simview.DISPLAY_GROUND_TOLERANCE_M + 0.005  # MuJoCo's triangles vs bilinear

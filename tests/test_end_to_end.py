@@ -146,3 +146,24 @@ def test_the_overlay_outlines_each_vehicle_where_the_video_shows_it(pipeline_run
         judged = seen_in & drawn_in & (distance < 60.0)
         if judged.sum() >= 5:
             assert np.median(_iou(drawn[judged], seen[judged])) >= 0.5, vehicle.name
+
+
+def test_the_recording_shows_the_sfm_points_on_the_road_the_car_drove(pipeline_run):
+    """The SfM points are placed by the estimated cameras: those beside the driven path (within
+    4 m of it) lie mostly on the road, their median height within 0.3 m of the path's."""
+    from scipy.spatial import cKDTree
+
+    from stages.compare.inputs import sfm_points_in_world
+    from test_compare_stage import rows_per_entity
+
+    clip, run = pipeline_run
+    inputs = read_inputs(run)
+    xyz, _ = sfm_points_in_world(inputs)
+    path = inputs.fused.world_from_vehicle[:, :3, 3]
+    distance, nearest = cKDTree(path[:, :2]).query(xyz[:, :2])
+    beside = distance < 4.0
+    assert beside.sum() >= 100
+    assert abs(np.median(xyz[beside, 2] - path[nearest[beside], 2])) <= 0.3
+    rows = rows_per_entity(run.path("compare", "recording.rrd"))
+    assert {"/world/sfm/points", "/world/sfm/cameras/0", "/world/fused/sigma"} <= set(rows)
+    assert rows["/world/camera"] == len(inputs.frame_t_s)

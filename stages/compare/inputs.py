@@ -10,7 +10,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stages import geometry
-from stages.artifacts import CameraRecord, Run, Table, read_camera, read_frame_times, read_gps_table
+from stages.artifacts import (CameraRecord, KeyframePoses, Run, SfmPoints, Table, read_camera, read_frame_times, read_gps_table,
+                              read_keyframe_poses, read_sfm_points)
 from stages.geodesy import EnuFrame
 from stages.simulate.bumpers import PART_NAMES
 from stages.simulate.presets import VehiclePreset, vehicle_preset
@@ -71,9 +72,13 @@ class Inputs:
     vehicles: tuple[SimVehicle, ...]
     ego: str
     stats: dict[str, dict]
+    """Each earlier stage's stats.json that exists (track and sfm do not without video)."""
     collisions: list[dict]
     """simulate/collisions.json (empty without one)."""
-    """Each earlier stage's stats.json that exists (track and sfm do not without video)."""
+    keyframes: KeyframePoses | None
+    """sfm/poses.csv (None without SfM)."""
+    sfm_points: dict[int, SfmPoints]
+    """Each SfM model's points, in its own frame and units."""
 
     @property
     def has_video(self) -> bool:
@@ -135,11 +140,13 @@ def read_inputs(run: Run) -> Inputs:
     origin = run.read_json("ingest", "origin.json")
     enu = EnuFrame(origin["lat"], origin["lon"], origin.get("alt", 0.0))
     vehicles, ego = _vehicles(run, enu)
+    keyframes = read_keyframe_poses(run) if run.has("sfm", "poses.csv") else None
     stats = {s: run.read_json(s, "stats.json") for s in ("ingest", "track", "sfm", "fuse", "simulate") if run.has(s, "stats.json")}
     return Inputs(
         frame_t_s=read_frame_times(run), video=run.scene().video, camera=read_camera(run), enu=enu,
         gps=read_gps_table(run), fused=_fused(run), vehicles=vehicles, ego=ego, stats=stats,
         collisions=run.read_json("simulate", "collisions.json") if run.has("simulate", "collisions.json") else [],
+        keyframes=keyframes, sfm_points={int(m): read_sfm_points(run, int(m)) for m in np.unique(keyframes.model)} if keyframes else {},
     )  # fmt: skip
 
 
@@ -156,3 +163,38 @@ def tracking_error(vehicle: SimVehicle, fused: Fused, ego: str) -> tuple[np.ndar
     inside = (t_s >= vehicle.t_s[0]) & (t_s <= vehicle.t_s[-1])
     sim = np.column_stack([np.interp(t_s[inside], vehicle.t_s, vehicle.xyz[:, i]) for i in (0, 1)])
     return t_s[inside], np.linalg.norm(sim - xy[inside], axis=1)
+
+
+MIN_POINT_VIEWS = 3
+"""A point seen by fewer keyframes is too poorly triangulated to show."""
+MAX_POINT_RANGE_M = 80.0
+"""Farther from its nearest keyframe than this, a point's depth is mostly noise."""
+
+
+def sfm_points_in_world(inputs: Inputs) -> tuple[np.ndarray, np.ndarray]:
+    """Every SfM point (ENU metres, colours) placed by its nearest keyframe: in that camera's
+    frame, scaled by the local ratio of the estimated to the SfM camera steps, then through the
+    estimated camera pose. The fused path is what the rest of the run stands on; one Sim3 per
+    model would leave the points off it wherever the model's scale drifts."""
+    from scipy.spatial import cKDTree
+
+    xyz, rgb = [np.zeros((0, 3))], [np.zeros((0, 3), np.uint8)]
+    for model, points in inputs.sfm_points.items():
+        keys = inputs.keyframes.of_model(model)
+        points = points.take(points.track_length >= MIN_POINT_VIEWS)
+        if len(keys.t_s) < 3 or not len(points.xyz):
+            continue
+        cam_from_model = keys.cam_from_world
+        model_centres = geometry.invert(cam_from_model)[:, :3, 3]
+        world_from_cam = inputs.world_from_cam(keys.t_s)
+        step_model = np.linalg.norm(np.gradient(model_centres, axis=0), axis=1)
+        step_world = np.linalg.norm(np.gradient(world_from_cam[:, :3, 3], axis=0), axis=1)
+        moving = step_model > 1e-6 * np.linalg.norm(np.ptp(model_centres, axis=0))
+        ratio = np.divide(step_world, step_model, out=np.full_like(step_world, np.nan), where=moving)
+        scale = np.where(np.isfinite(ratio), ratio, np.nanmedian(ratio) if np.isfinite(ratio).any() else np.nan)
+        nearest = cKDTree(model_centres).query(points.xyz)[1]
+        in_cam = scale[nearest, None] * geometry.transform_points(cam_from_model[nearest], points.xyz)
+        near = np.isfinite(in_cam).all(axis=1) & (np.linalg.norm(in_cam, axis=1) <= MAX_POINT_RANGE_M)
+        xyz.append(geometry.transform_points(world_from_cam[nearest[near]], in_cam[near]))
+        rgb.append(points.rgb[near])
+    return np.concatenate(xyz), np.concatenate(rgb)

@@ -9,14 +9,14 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
-from stages.compare.inputs import Inputs, SimVehicle, tracking_error
+from stages.compare.inputs import Inputs, SimVehicle, sfm_points_in_world, tracking_error
 from stages.simulate.body_mesh import car_mesh
 from stages.simulate.deformation import deformed_vertices
 
 TIMELINE = "video_time"
 REAL, SIMULATED = "camera/real", "camera/simulated"
 GPS_COLOUR, OUTLIER_COLOUR, FUSED_COLOUR = (70, 130, 255), (255, 40, 40), (40, 200, 90)
-CONTACT_COLOUR = (255, 255, 255)
+CONTACT_COLOUR, SFM_COLOUR = (255, 255, 255), (255, 255, 0)
 IMPULSE_M_PER_NS = 1e-4
 """Impulse arrows: 1 m per 10 kN s."""
 MESH_UPDATE_M = 1e-3
@@ -77,6 +77,9 @@ class Recording:
                 rec.log(f"map/{entity}", rr.GeoPoints(lat_lon=np.column_stack([gps["lat"], gps["lon"]])[rows], colors=colour, radii=rr.Radius.ui_points(5)), static=True)
         fused_xyz = inp.fused.world_from_vehicle[:, :3, 3]
         self._track("fused", fused_xyz, FUSED_COLOUR)
+        # the 1-sigma horizontal uncertainty as a band of discs along the path
+        rec.log("world/fused/sigma", rr.Points3D(fused_xyz, radii=inp.fused.sigma_xy, colors=[(*FUSED_COLOUR, 50)]), static=True)
+        self._sfm()
         _series(rec, "plots/speed/gps", gps["t_s"], gps["speed"], GPS_COLOUR, "GPS")
         _series(rec, "plots/speed/fused", inp.fused.t_s, inp.fused.speed, FUSED_COLOUR, "fused")
         for v in inp.vehicles:
@@ -130,6 +133,24 @@ class Recording:
                 vectors = [IMPULSE_M_PER_NS * np.asarray(event["vehicles"][n]["impulse_ns"]) for n in names]
                 self.rec.log(f"world/contacts/{i}/impulse", rr.Arrows3D(vectors=vectors, origins=[point] * len(names),
                                                                         colors=[self.colours.get(n, CONTACT_COLOUR) for n in names]))  # fmt: skip
+
+    def _sfm(self) -> None:
+        """The SfM points where the estimated cameras put them, the keyframes' camera path, and
+        the dashcam's frustum moving along the estimated poses, one pose per video frame."""
+        rec, inp = self.rec, self.inputs
+        xyz, rgb = sfm_points_in_world(inp)
+        if len(xyz):
+            rec.log("world/sfm/points", rr.Points3D(xyz, colors=rgb, radii=0.08), static=True)
+        if inp.keyframes is not None:
+            for model in np.unique(inp.keyframes.model):
+                t_s = np.sort(inp.keyframes.of_model(model).t_s)
+                rec.log(f"world/sfm/cameras/{model}", rr.LineStrips3D([inp.world_from_cam(t_s)[:, :3, 3]], colors=SFM_COLOUR), static=True)
+        if inp.has_video:
+            c, poses = inp.camera, inp.world_from_cam(inp.frame_t_s)
+            rec.log("world/camera", rr.Pinhole(image_from_camera=inp.matrix(), resolution=[c.width, c.height],
+                                               camera_xyz=rr.ViewCoordinates.RDF, image_plane_distance=2.0), static=True)  # fmt: skip
+            rec.send_columns("world/camera", indexes=[rr.TimeColumn(TIMELINE, duration=inp.frame_t_s)],
+                             columns=rr.Transform3D.columns(translation=poses[:, :3, 3], mat3x3=poses[:, :3, :3]))  # fmt: skip
 
     def _track(self, name: str, xyz: np.ndarray, colour) -> None:
         self.rec.log(f"world/{name}/path", rr.LineStrips3D([xyz], colors=colour), static=True)

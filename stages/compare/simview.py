@@ -6,6 +6,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from scipy.interpolate import RegularGridInterpolator
 
 from stages.compare.inputs import Inputs
 from stages.render import DashcamRenderer, Lens, with_dashcam
@@ -16,14 +17,52 @@ field makes hundreds of metres: its default near plane (1 %) cut the road off 3 
 
 
 def _for_display(spec: mujoco.MjSpec) -> mujoco.MjSpec:
-    """The simulation's model dressed to be looked at, not changed: a sky instead of black, and
-    no shadows or multisampling (on a software renderer they cost 8x: 85 -> 10 ms a frame)."""
+    """The simulation's model dressed to be looked at, not changed: a sky instead of black, no
+    shadows or multisampling (on a software renderer they cost 8x: 85 -> 10 ms a frame), and a
+    coarser ground mesh."""
     spec.add_texture(name="compare_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
                      rgb1=[0.42, 0.6, 0.86], rgb2=[0.86, 0.9, 0.95], width=512, height=512)  # fmt: skip
     for light in spec.lights:
         light.castshadow = False
     spec.visual.quality.offsamples = 0
+    _coarse_ground(spec)
     return spec
+
+
+DISPLAY_GROUND_TOLERANCE_M = 0.02
+"""How far the displayed ground may depart from the simulated one: below what the 640x360 view
+resolves at 5 m (a pixel there is ~1 cm)."""
+DISPLAY_GROUND_STRIDES = (8, 6, 4, 3, 2)
+"""Coarsenings tried for display, coarsest first."""
+
+
+def _resampled(heights_m: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The grid ``heights_m`` resampled (bilinear, same extent) to ``shape``."""
+    grid = RegularGridInterpolator(tuple(np.linspace(0, 1, n) for n in heights_m.shape), heights_m)
+    rows, cols = (np.linspace(0, 1, n) for n in shape)
+    return grid(np.stack(np.meshgrid(rows, cols, indexing="ij"), axis=-1))
+
+
+def _coarse_ground(spec: mujoco.MjSpec) -> None:
+    """Each height field thinned to the coarsest grid that stays within
+    DISPLAY_GROUND_TOLERANCE_M of the simulated one: on a software renderer its triangles are
+    most of a frame (intersection's 324x356 grid: 35 of 39 ms; every 4th sample: 11 ms)."""
+    for field in spec.hfields:
+        # MuJoCo normalises the elevations to [0, 1] over size[2] metres
+        raw = np.asarray(field.userdata, float).reshape(field.nrow, field.ncol)
+        heights_m = (raw - raw.min()) / max(np.ptp(raw), 1e-12) * field.size[2]
+        for stride in DISPLAY_GROUND_STRIDES:
+            shape = tuple(max(2, -(-(n - 1) // stride) + 1) for n in heights_m.shape)
+            coarse = _resampled(heights_m, shape)
+            if np.abs(_resampled(coarse, heights_m.shape) - heights_m).max() <= DISPLAY_GROUND_TOLERANCE_M:
+                break
+        else:
+            continue
+        field.nrow, field.ncol, field.userdata = *shape, coarse.ravel().tolist()
+        field.size = [*field.size[:2], max(np.ptp(coarse), 1e-6), field.size[3]]
+        for geom in spec.geoms:
+            if geom.type == mujoco.mjtGeom.mjGEOM_HFIELD and geom.hfieldname == field.name:
+                geom.pos = [*geom.pos[:2], geom.pos[2] + coarse.min()]
 
 
 HIDDEN_GROUP = 3

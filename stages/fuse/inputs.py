@@ -7,7 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from stages import geometry
-from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses
+from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses, read_sfm_points
 from stages.columns import Columns
 from stages.errors import InputError
 
@@ -103,17 +103,6 @@ def read_flow(run: Run) -> dict | None:
     return {"t_s": table["t_s"], "median_flow_px": table["median_flow_px"]}
 
 
-def read_points(run: Run, model_id: int) -> np.ndarray:
-    """3-D points of ``sfm/model/<id>/`` (empty when the model folder is absent)."""
-    folder = run.path("sfm", f"model/{model_id}")
-    if not folder.is_dir():
-        return np.zeros((0, 3))
-    import pycolmap
-
-    rec = pycolmap.Reconstruction(str(folder))
-    return np.array([p.xyz for p in rec.points3D.values()]).reshape(-1, 3)
-
-
 def read_models(run: Run) -> list[SfmModel]:
     """The SfM models of ``sfm/poses.csv`` (cam_from_world per keyframe), largest first."""
     if not run.has("sfm", "poses.csv"):
@@ -125,7 +114,7 @@ def read_models(run: Run) -> list[SfmModel]:
         rows = np.flatnonzero(poses.model == model_id)
         rows = rows[np.argsort(poses.t_s[rows], kind="stable")]
         if len(rows) >= 2:
-            models.append(SfmModel(int(model_id), poses.t_s[rows], world_from_cam[rows], read_points(run, int(model_id))))
+            models.append(SfmModel(int(model_id), poses.t_s[rows], world_from_cam[rows], read_sfm_points(run, int(model_id)).xyz))
     return sorted(models, key=lambda m: -len(m.t_s))
 
 
