@@ -18,7 +18,7 @@ from pipeline.config import SCENE_FILE, stage_config_from
 from pipeline.manifest import now_utc, package_versions
 from pipeline.registry import BY_NAME
 from pipeline.runner import prepare_run, run_stage
-from stages.artifacts import Run, atomic_path, read_keyframe_poses, write_json
+from stages.artifacts import Run, atomic_path, read_frame_times, read_keyframe_poses, write_json
 from stages.errors import InputError
 from pipeline.evaluation import fuse as fuse_bench
 from stages.gps import read_gps
@@ -110,6 +110,20 @@ def bench_crash(clip: Path, run: Run) -> dict:
     return {"simulate_wall_s": wall_s, **flatten(crash_bench.crash_errors(clip, run))}
 
 
+def bench_compare(clip: Path, run: Run) -> dict:
+    """The compare stage on the crash section's run: its wall time against the clip's duration
+    and the recording's size."""
+    config = stage_config_from("compare", {}, clip / SCENE_FILE)
+    _, wall_s = timed(run_stage, run, BY_NAME["compare"], config, True, lambda line: None)
+    stats, frame_t_s = run.read_json("compare", "stats.json"), read_frame_times(run)
+    return {
+        "compare_wall_s": wall_s,
+        "wall_over_clip": wall_s / float(frame_t_s[-1] - frame_t_s[0]),
+        "recording_mb": stats["recording_bytes"] / 1e6,
+        "video_frames": stats["video_frames"],
+    }
+
+
 def flatten(figures: dict, prefix: str = "") -> dict:
     """Nested figures as one level of ``a.b`` keys."""
     out = {}
@@ -128,6 +142,7 @@ SECTIONS: dict[str, Callable[[Path, Run], dict]] = {
     "fuse": bench_fuse,
     "simulate": bench_simulate,
     "crash": bench_crash,
+    "compare": bench_compare,
 }
 
 
