@@ -22,6 +22,7 @@ from typer._click.exceptions import ClickException, NoArgsIsHelpError
 from pipeline import __version__
 from pipeline.registry import BY_NAME, STAGES
 from stages.errors import InputError, Interrupted
+from stages.simulate.library import PRUNE_TOLERANCE_M
 
 app = typer.Typer(
     help="reenact: dashcam clip + GPS -> metric trajectory -> physics reenactment.",
@@ -141,6 +142,63 @@ def view(
     from pipeline.viewer import open_recording
 
     open_recording(run_dir, web)
+
+
+library_app = typer.Typer(
+    help="The path library (paper eq. 3): optimised segments kept across runs.", no_args_is_help=True
+)
+app.add_typer(library_app, name="library")
+LibraryPathOption = Annotated[
+    Optional[Path],
+    typer.Option("--path", help="The library file [default: $REENACT_LIBRARY, else in the user's cache folder]."),
+]
+
+
+def _library(path: Optional[Path]):
+    """The library at ``path`` (which must exist), or at the default path (None if none yet)."""
+    from stages.simulate.library import PathLibrary, default_library_path
+
+    if path is not None and not path.exists():
+        raise InputError(path, "no such path library")
+    path = default_library_path() if path is None else path
+    return (PathLibrary(path) if path.exists() else None), path
+
+
+@library_app.command("stats")
+def library_stats(path: LibraryPathOption = None) -> None:
+    """Print the library's entries, keys, hits, revision and size."""
+    library, path = _library(path)
+    if library is None:
+        typer.echo(f"library: {path} (none yet)\nentries: 0")
+        return
+    stats = library.stats()
+    typer.echo(f"library: {path}")
+    typer.echo(f"entries: {stats['entries']}")
+    typer.echo(f"vehicle keys: {stats['vehicle_keys']}")
+    typer.echo(f"hits: {stats['hits_total']} (on {stats['entries_hit']} entries)")
+    typer.echo(f"revision: {stats['revision']}")
+    typer.echo(f"file size: {stats['file_size_bytes']} bytes")
+
+
+@library_app.command("prune")
+def library_prune(
+    path: LibraryPathOption = None,
+    tolerance_m: Annotated[
+        float, typer.Option("--tolerance-m", min=0.0, help="Shapes closer than this (RMS, m) are duplicates.")
+    ] = PRUNE_TOLERANCE_M,
+) -> None:
+    """Remove near-duplicates: one vehicle key, equation 3 passed at a strict δ, shapes within the tolerance."""
+    library, _ = _library(path)
+    removed = 0 if library is None else library.prune(shape_tolerance_m=tolerance_m)
+    typer.echo(f"removed {removed} near-duplicate entries")
+
+
+@library_app.command("clear")
+def library_clear(path: LibraryPathOption = None) -> None:
+    """Remove every entry of the library."""
+    library, _ = _library(path)
+    removed = 0 if library is None else library.clear()
+    typer.echo(f"removed {removed} entries")
 
 
 def _error(line: str, code: int) -> int:
