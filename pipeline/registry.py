@@ -24,6 +24,9 @@ class StageSpec:
     summary: str
     needs_video: bool = False
     """Skipped (not applicable) for a scene without video: fuse then runs on GPS alone."""
+    outside: Callable[[Any], dict] | None = None
+    """config -> what the result depends on outside the run folder (simulate: the path library's
+    file and revision); part of the fingerprint and recorded in run.json."""
 
     def reads_input(self, key: str) -> bool:
         return any(key == k or (k.endswith(".") and key.startswith(k)) for k in self.inputs)
@@ -40,7 +43,7 @@ STAGES: tuple[StageSpec, ...] = (
     StageSpec("fuse", fuse.run, fuse.FuseConfig, ("ingest", "track", "sfm"), (),
               "GTSAM smoother of SfM + GPS: metric trajectory"),
     StageSpec("simulate", simulate.run, simulate.SimulateConfig, ("ingest", "fuse"), (SCENE, "ego.trajectory", "vehicles."),
-              "MuJoCo replay with the PD servo"),
+              "MuJoCo replay with the PD servo", outside=simulate.outside_state),
     StageSpec("compare", compare.run, compare.CompareConfig, ("ingest", "track", "sfm", "fuse", "simulate"), (SCENE, "video", "vehicles."),
               "Rerun recording, real | simulated mp4, report"),
 )  # fmt: skip

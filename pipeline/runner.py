@@ -151,8 +151,12 @@ def stage_fingerprint(run: Run, manifest: Manifest, spec: StageSpec, config) -> 
     inputs = {k: v["sha256"] for k, v in manifest.data["inputs"].items() if spec.reads_input(k)}
     return fingerprint(
         package_versions(), source_hash(spec.run), spec.name, config, config_files(config), inputs,
-        upstream_fingerprints(run, spec),
+        upstream_fingerprints(run, spec), outside_state(spec, config),
     )  # fmt: skip
+
+
+def outside_state(spec: StageSpec, config) -> dict:
+    return spec.outside(config) if spec.outside else {}
 
 
 # -- statuses -----------------------------------------------------------------------------------
@@ -192,7 +196,8 @@ def _mark_downstream_stale(run: Run, manifest: Manifest, name: str, reason: str)
 
 def _summary(record: dict) -> dict:
     """What run.json repeats of an output's provenance."""
-    return {k: record.get(k) for k in ("fingerprint", "config", "upstream", "wall_time_s", "finished_utc")}
+    summary = {k: record.get(k) for k in ("fingerprint", "config", "upstream", "wall_time_s", "finished_utc")}
+    return {**summary, **({"outside": record["outside"]} if record.get("outside") else {})}
 
 
 def _describe(exc: BaseException) -> str:
@@ -209,6 +214,7 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
     blocked = _blocking_upstream(run, manifest, spec)
     if blocked:
         raise InputError(run.root / Run.MANIFEST, blocked)
+    outside = outside_state(spec, config)  # read before the stage changes it (a library it grows)
     key = stage_fingerprint(run, manifest, spec, config)
     output = provenance(run, spec.name)
     if not force and output is not None and output["fingerprint"] == key:
@@ -225,7 +231,7 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
             stats = {**(asdict(result) if is_dataclass(result) else dict(result or {})), "wall_time_s": wall_time_s}
             run.write_json(spec.name, "stats.json", stats)
             record = {
-                "fingerprint": key, "config": to_jsonable(config), "upstream": upstream_fingerprints(run, spec),
+                "fingerprint": key, "config": to_jsonable(config), "upstream": upstream_fingerprints(run, spec), "outside": outside,
                 "inputs": manifest.data["inputs"], "wall_time_s": wall_time_s, "finished_utc": now_utc(),
                 "files": output_files(run.dir(spec.name)),
             }  # fmt: skip

@@ -18,6 +18,16 @@ VIDEO_START = dt.datetime(2026, 5, 14, 9, 30, 0, tzinfo=dt.timezone.utc)
 SAMPLE_VIDEOS = Path(__file__).resolve().parents[1] / "sample_videos"
 
 
+@pytest.fixture(scope="session", autouse=True)
+def own_path_library(tmp_path_factory):
+    """The tests' runs grow a path library of their own, never the user's."""
+    import os
+
+    os.environ["REENACT_LIBRARY"] = str(tmp_path_factory.mktemp("library") / "path_library.sqlite")
+    yield
+    os.environ.pop("REENACT_LIBRARY", None)
+
+
 def sample_clip_dirs() -> list[Path]:
     return sorted(p.parent for p in SAMPLE_VIDEOS.glob("*/scene.yaml"))
 

@@ -171,17 +171,17 @@ def test_record_hit_counts_and_a_vanished_entry_is_no_error(library):
 
 
 # -- revision, prune, clear -------------------------------------------------------------------
-def test_revision_counts_every_write_and_no_read(tmp_path):
+def test_revision_counts_every_change_and_no_read_or_use(tmp_path):
     library = PathLibrary(tmp_path / "library.sqlite")
     assert library.revision == 0
     entry_id = library.add(KEY, segment(), {}, 0.9)
     library.record_hit(entry_id)
     library.candidates(KEY, segment())
     library.stats()
-    assert library.revision == 2
+    assert library.revision == 1 and library.stats()["hits_total"] == 1
     library.prune()
     library.clear()
-    assert PathLibrary(tmp_path / "library.sqlite").revision == 4  # kept in the file
+    assert PathLibrary(tmp_path / "library.sqlite").revision == 3  # kept in the file
 
 
 def test_prune_removes_near_duplicates_and_keeps_the_best(library):
@@ -225,7 +225,7 @@ def test_stats_counts_entries_keys_and_hits(library):
     library.record_hit(first)
     stats = library.stats()
     assert (stats["entries"], stats["vehicle_keys"], stats["hits_total"], stats["entries_hit"]) == (3, 2, 1, 1)
-    assert stats["revision"] == 4 and stats["file_size_bytes"] > 0
+    assert stats["revision"] == 3 and stats["file_size_bytes"] > 0
 
 
 # -- bad files --------------------------------------------------------------------------------
@@ -355,7 +355,7 @@ def test_library_commands_report_and_change_the_file(cli, tmp_path):
     library.add("suv|flat", segment(), {}, 0.9)
     stats = cli("library", "stats", "--path", path)
     assert stats.code == 0
-    assert {"entries: 3", "vehicle keys: 2", "hits: 1 (on 1 entries)", "revision: 4"} <= set(stats.lines)
+    assert {"entries: 3", "vehicle keys: 2", "hits: 1 (on 1 entries)", "revision: 3"} <= set(stats.lines)
     pruned = cli("library", "prune", "--path", path, "--tolerance-m", "0.05")
     assert (pruned.code, pruned.lines) == (0, ["removed 1 near-duplicate entries"])
     cleared = cli("library", "clear", "--path", path)

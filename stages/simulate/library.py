@@ -267,15 +267,16 @@ class PathLibrary:
             db.close()
 
     @contextmanager
-    def _write(self) -> Iterator[sqlite3.Connection]:
+    def _write(self, new_revision: bool = True) -> Iterator[sqlite3.Connection]:
         """One write transaction, taken before the first read so it never has to upgrade a read
         lock (in WAL mode an upgrade that meets another writer fails at once, past the timeout);
-        it counts one revision."""
+        it counts one revision unless it changes only a use count."""
         with self._connection() as db:
             db.execute("BEGIN IMMEDIATE")
             try:
                 yield db
-                db.execute("UPDATE meta SET value = value + 1 WHERE key = 'revision'")
+                if new_revision:
+                    db.execute("UPDATE meta SET value = value + 1 WHERE key = 'revision'")
                 db.execute("COMMIT")
             except BaseException:
                 if db.in_transaction:
@@ -373,8 +374,9 @@ class PathLibrary:
 
     def record_hit(self, entry_id: int) -> None:
         """Count one use of an entry as a starting point. An entry another run pruned meanwhile
-        is no error: the hit is simply not counted."""
-        with self._write() as db:
+        is no error: the hit is simply not counted. A use changes no entry, so no revision: a run
+        whose every segment is a hit leaves the library as it found it."""
+        with self._write(new_revision=False) as db:
             db.execute("UPDATE segments SET hits = hits + 1 WHERE id = ?", (int(entry_id),))
 
     def prune(self, shape_tolerance_m: float = PRUNE_TOLERANCE_M, delta: float = PRUNE_DELTA) -> int:

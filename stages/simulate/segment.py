@@ -17,11 +17,15 @@ cuts.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
 from scipy.ndimage import correlate1d
 from scipy.signal import find_peaks, peak_widths
 
+from pydantic import Field, PositiveFloat
+
+from stages.config import stage_config
 from stages.trajectory import Trajectory
 
 GRID_STEPS_PER_SMOOTHING = 20
@@ -53,7 +57,7 @@ class Segment:
     """Why it ends here: "extremum", "inflection", "max_duration" or "end"."""
 
 
-@dataclass(frozen=True)
+@stage_config
 class SegmentationConfig:
     """Where the input is split; defaults measured on several path shapes (see each field).
 
@@ -70,45 +74,35 @@ class SegmentationConfig:
     ``max_duration_s`` only); their fused estimates give the same counts, splits within 3 m.
     """
 
-    min_length_m: float = 15.0
+    min_length_m: PositiveFloat = 15.0
     """Shortest segment (arc length): no curvature split lies closer than this to another or to an
     end. 15 m is one second at 54 km/h, time for the servo to settle. A lane change's turn points
     lie closer (7.5 m apart on ISO 3888-1's 30 m transition): it is split at its inflections and
     mid-way along the offset lane, each part one steering direction."""
-    max_duration_s: float = 5.0
+    max_duration_s: PositiveFloat = 5.0
     """Longest segment: a longer stretch between curvature splits is cut into equal pieces no
     longer than this (they may be shorter than ``min_length_m`` where the car crawls or stands).
     5 s keeps a rollout short enough that its end error is the servo's, not accumulated drift;
     it gives 2 segments per 10 s of straight road."""
-    smoothing_m: float | None = None
+    smoothing_m: PositiveFloat | None = None
     """Standard deviation (arc length) of the Gaussian window the curvature is fitted over; None
     is half ``min_length_m`` (7.5 m). A bend whose apex and inflection lie ``min_length_m`` apart
     keeps 73 % of its curvature; 5 cm of white position noise at 0.5 m spacing leaves 1e-4 1/m
     RMS. At a third (5 m) the noise was 3e-4 1/m and moved the sinusoid's splits by up to 2.5 m."""
-    prominence_per_m: float = 2e-3
+    prominence_per_m: PositiveFloat = 2e-3
     """How far a curvature extremum must stand out from its surroundings (scipy's peak
     prominence): 2e-3 1/m is a straight becoming a 500 m radius; curvy_road's bends (230-270 m
     radius, alternating) clear it several times over, and it is ten times the fused estimates'
     curvature noise."""
-    relative_prominence: float = 0.2
+    relative_prominence: Annotated[float, Field(ge=0, lt=1)] = 0.2
     """An extremum must also stand out by this fraction of its own |κ|: on a tight arc the
     smoothing changes the curvature near the ends by a few per cent (2 % at 30 m radius), and a
     bend that tightens by less than a fifth is one bend."""
-    dead_band_per_m: float = 1e-3
+    dead_band_per_m: PositiveFloat = 1e-3
     """|κ| below this (a radius above 1 km) is straight ahead: an inflection needs κ beyond it on
     both sides, so a noisy straight, whose κ wanders about zero, has none."""
-    standstill_speed_m_s: float = 0.5
+    standstill_speed_m_s: PositiveFloat = 0.5
     """Below this speed a measured path's heading is noise: no curvature split inside such a run."""
-
-    def __post_init__(self):
-        for name in ("min_length_m", "max_duration_s", "prominence_per_m", "dead_band_per_m", "standstill_speed_m_s"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SegmentationConfig.{name} must be positive, not {getattr(self, name)}")
-        if self.smoothing_m is not None and not self.smoothing_m > 0:
-            raise ValueError(f"SegmentationConfig.smoothing_m must be positive or None, not {self.smoothing_m}")
-        share = self.relative_prominence
-        if not 0 <= share < 1:
-            raise ValueError(f"SegmentationConfig.relative_prominence must lie in [0, 1), not {share}")
 
     @property
     def smoothing_scale_m(self) -> float:

@@ -9,10 +9,11 @@ after it the input is what the crash is judged against, not what the car followe
 """
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from typing import Literal
 
 import numpy as np
@@ -20,7 +21,10 @@ import numpy as np
 from stages.simulate.feasibility import FeasibilityIssue, find_infeasible
 from stages.simulate.ground import Ground, on_ground, scene_ground
 from stages.simulate.leadin import LeadIn, with_lead_in
+from stages.simulate.library import PathLibrary, default_library_path
 from stages.simulate.metrics import TrackingErrors, errors_against
+from stages.simulate.optimise import OPTIMISER_VERSION, OptimiseConfig, SegmentReport, VehicleOptimiser, vehicle_key
+from stages.simulate.segment import segment
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference, build_reference, denoised
 from stages.scene import ObstacleSpec
@@ -59,6 +63,9 @@ class SimulationOutput(Drive):
     wall_time_s: float
     ground: Ground = field(repr=False)
     mjcf: str = field(repr=False)
+    followed_over_limit: list[FeasibilityIssue] = field(default_factory=list)
+    """Demands beyond the car's limits on segments the optimised car still followed within
+    delta_S (noise in an estimated input asks for accelerations no drive had): not infeasible."""
 
     @property
     def simulated_s(self) -> float:
@@ -109,6 +116,10 @@ class SceneOutput:
     """One a vehicle, in the order given."""
     collisions: list[dict]
     """The contact events (see :mod:`contacts`)."""
+    segments: list[SegmentReport] = field(default_factory=list)
+    """Every optimised segment of every vehicle (empty without optimisation)."""
+    library: dict | None = None
+    """The path library used: its file and revision before the run, hits and misses."""
 
 
 def on_clock(traj: Trajectory, t_clock_s: float, dt_s: float) -> Trajectory:
@@ -152,12 +163,15 @@ def simulate_scene(
     gains: ServoGains | StanleyGains | None = None,
     brakes: BrakeMode = "abs",
     after_contact: AfterContact = "brake",
+    optimise: OptimiseConfig | None = None,
 ) -> SceneOutput:
     """Drive every vehicle along its trajectory (after its lead-in) in one world with the
     obstacles, each released at its first contact, and measure how well each followed.
 
     The clock and the ground are the first vehicle's: the others' inputs start at its next step
-    (:func:`on_clock`) and follow its ground (:func:`ground.scene_ground`).
+    (:func:`on_clock`) and follow its ground (:func:`ground.scene_ground`). With ``optimise``
+    (PD servo only), each vehicle's input up to its release in a first run is optimised alone
+    (:mod:`optimise`) and the scene is run again on the optimised targets.
     """
     started = time.perf_counter()
     dt_s = physics_steps_per_control(timestep_s, control_rate_hz) * timestep_s
@@ -174,9 +188,19 @@ def simulate_scene(
     state = world.start_state([min(lead.initial_speed_m_s, float(t.speed[0])) for t in inputs])
     controllers = [make_controller(controller, world, range(len(world)), lookahead_s, gains)]
     run = rollout(world, state, controllers, world.end_s, after_contact)
+    reports, library = [], None
+    if optimise is not None and optimise.enabled and controller == "pd_servo":
+        settings = {"timestep_s": timestep_s, "control_rate_hz": control_rate_hz, "lookahead_s": lookahead_s,
+                    "gains": gains, "brakes": brakes, "method": OPTIMISER_VERSION}  # fmt: skip
+        world, reports, library = _optimised(world, vehicles, inputs, paths, run.drives, optimise, settings,
+                                             lambda w: make_controller("pd_servo", w, range(len(w)), lookahead_s, gains))  # fmt: skip
+        if reports:
+            controllers = [make_controller(controller, world, range(len(world)), lookahead_s, gains)]
+            run = rollout(world, state, controllers, world.end_s, after_contact)
     wall_time_s = time.perf_counter() - started
     outputs = []
     for v, traj, drive in zip(vehicles, inputs, run.drives):
+        infeasible, followed = _judged(find_infeasible(before_release(drive, v.traj), v.preset), [r for r in reports if r.vehicle == v.name], optimise)
         input_start = world.step_at(float(traj.t_s[0]))  # after the lead-in's samples
         lateral = np.abs(drive.speed[input_start:] * drive.yaw_rate_rad_s[input_start:])
         before, after = _errors_split(drive, v.traj)
@@ -184,10 +208,49 @@ def simulate_scene(
             **{f.name: getattr(drive, f.name) for f in fields(Drive)}, input_start=input_start,
             errors=errors_against(drive, v.traj), errors_before_contact=before, errors_after_contact=after,
             max_penetration_m=float(drive.penetration_m.max(initial=0.0)), max_lateral_accel_m_s2=float(lateral.max(initial=0.0)),
-            infeasible=find_infeasible(before_release(drive, v.traj), v.preset), diverged=run.diverged, wall_time_s=wall_time_s,
-            ground=world.ground, mjcf=world.mjcf,
+            infeasible=infeasible, diverged=run.diverged, wall_time_s=wall_time_s,
+            ground=world.ground, mjcf=world.mjcf, followed_over_limit=followed,
         ))  # fmt: skip
-    return SceneOutput(tuple(outputs), run.collisions)
+    return SceneOutput(tuple(outputs), run.collisions, reports, library)
+
+
+def _judged(issues: list[FeasibilityIssue], reports: list[SegmentReport], cfg: OptimiseConfig | None) -> tuple[list, list]:
+    """The input's demands beyond the car split into the infeasible ones and those on optimised
+    segments that the car followed within delta_S all the same (the physics did what was asked)."""
+
+    def followed(issue: FeasibilityIssue) -> bool:
+        over = [r for r in reports if r.t_start_s <= issue.t_end_s and issue.t_start_s <= r.t_end_s]
+        return bool(over) and all(r.curve_similarity >= cfg.curve_similarity for r in over)
+
+    return [i for i in issues if not followed(i)], [i for i in issues if followed(i)]
+
+
+def _optimised(world: World, vehicles: Sequence[SceneVehicle], inputs: list[Trajectory], paths: list[Trajectory],
+               drives: Sequence[Drive], cfg: OptimiseConfig, settings: dict, controller_for) -> tuple[World, list, dict | None]:
+    """The scene world with each vehicle's reference replaced by its optimised target, the
+    segment reports, and what the library did. Each vehicle is optimised alone, on the scene's
+    ground, over its input before its release in the servo's run (after it, physics drives)."""
+    library = PathLibrary(cfg.library_path or default_library_path()) if cfg.library else None
+    revision = library.revision if library else None
+    references, reports = [], []
+    for i, (v, traj, path, drive) in enumerate(zip(vehicles, inputs, paths, drives)):
+        wv = world.vehicles[i]
+        followed = traj if drive.release_t_s is None else traj.take(traj.t_s < drive.release_t_s)
+        if len(followed.t_s) < 2:
+            references.append(wv.reference)
+            continue
+        alone = World([replace(wv, input_t0_s=-math.inf)], (), timestep_s=settings["timestep_s"],
+                      control_rate_hz=settings["control_rate_hz"], brakes=settings["brakes"], ground=world.ground)  # fmt: skip
+        optimiser = VehicleOptimiser(alone, controller_for, path, followed, cfg, library, vehicle_key(v.preset, settings),
+                                     segment(followed, cfg.segmentation))  # fmt: skip
+        lead = rollout(alone, alone.start_state([float(drive.speed[0])]), [controller_for(alone)], float(followed.t_s[0]) - alone.dt_s, "hold")
+        reports.extend(optimiser.run(lead.state))
+        references.append(build_reference(optimiser.target(), v.preset.wheelbase_m, world.dt_s))
+    optimised = copy.copy(world)
+    optimised.vehicles = tuple(replace(wv, reference=r) for wv, r in zip(world.vehicles, references))
+    counts = {kind: sum(r.library == kind for r in reports) for kind in ("servo", "hit", "miss")}
+    used = {"path": str(library.path), "revision_before": revision, "revision_after": library.revision, **counts} if library else None
+    return optimised, reports, used
 
 
 def simulate_vehicle(

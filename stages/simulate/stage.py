@@ -28,7 +28,9 @@ from stages.geodesy import EnuFrame
 from stages.simulate.bumpers import PART_NAMES
 from stages.simulate.deformation import Skinning, write_meshes
 from stages.simulate.leadin import LeadIn, lead_in_duration_s
+from stages.simulate.library import PathLibrary, default_library_path
 from stages.simulate.metrics import TrackingErrors
+from stages.simulate.optimise import OptimiseConfig, SegmentReport
 from stages.simulate.presets import VehiclePreset, vehicle_preset
 from stages.simulate.rollout import AfterContact
 from stages.simulate.servo import ServoGains
@@ -72,6 +74,8 @@ class SimulateConfig:
     """The hypothetical trajectory from rest onto the input's start (paper fig. 4)."""
     servo: ServoGains = field(default_factory=ServoGains)
     """Gains of the PD servo."""
+    optimise: OptimiseConfig = field(default_factory=OptimiseConfig)
+    """Trajectory optimisation and the path library (paper 4.2-4.3), for the PD servo."""
     stanley: StanleyGains = field(default_factory=StanleyGains)
     """Gains of the Stanley baseline."""
     max_duration_s: PositiveFloat = 600.0
@@ -123,6 +127,12 @@ class SimulateResult:
     """When the ego was released at its first contact (None: it touched nothing)."""
     vehicles: dict[str, dict] = field(default_factory=dict)
     """Every vehicle's figures (the ego's too): errors before and after its contact, penetration."""
+    followed_over_limit: list[dict] = field(default_factory=list)
+    """The ego's input demands beyond its limits on segments it followed within delta_S."""
+    segments: dict | None = None
+    """What the optimisation did (``segments.json`` has every segment); None when it is off."""
+    path_library: dict | None = None
+    """The path library's file, its revision before and after, and the segments it served."""
 
 
 def _frame(run: Run) -> EnuFrame | None:
@@ -272,6 +282,29 @@ def vehicle_figures(out: SimulationOutput) -> dict:
     }  # fmt: skip
 
 
+def outside_state(cfg: SimulateConfig) -> dict:
+    """What the stage's result depends on outside the run folder: the path library's file and
+    revision (a library another run has grown since may serve other segments)."""
+    o = cfg.optimise
+    if cfg.controller != "pd_servo" or not (o.enabled and o.library):
+        return {}
+    path = Path(o.library_path) if o.library_path else default_library_path()
+    return {"path_library": {"path": str(path.resolve()), "revision": PathLibrary(path).revision if path.exists() else 0}}
+
+
+def segments_summary(reports: list[SegmentReport], cfg: OptimiseConfig) -> dict | None:
+    """``stats.json``'s account of the segments: how many, how many below delta_S, how served."""
+    if not cfg.enabled:
+        return None
+    below = [r for r in reports if r.limit is not None]
+    return {
+        "segments": len(reports), "below_curve_similarity": len(below), "limits": sorted({r.limit for r in below}),
+        "served": {kind: sum(r.library == kind for r in reports) for kind in ("servo", "hit", "miss", "off")},
+        "rollouts": sum(r.rollouts for r in reports),
+        "min_curve_similarity": min((r.curve_similarity for r in reports), default=None),
+    }  # fmt: skip
+
+
 def result_warnings(out: SimulationOutput) -> list[str]:
     lines = [
         f"{i.reason} beyond the car's limit at {i.t_start_s:.2f}-{i.t_end_s:.2f} s "
@@ -293,7 +326,7 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
         vehicles, obstacles, cfg.controller, lookahead_s=lookahead_s, timestep_s=cfg.timestep_s,
         control_rate_hz=cfg.control_rate_hz, lead=cfg.lead_in,
         gains=cfg.servo if cfg.controller == "pd_servo" else cfg.stanley, brakes=cfg.brakes,
-        after_contact=cfg.after_contact,
+        after_contact=cfg.after_contact, optimise=cfg.optimise,
     )  # fmt: skip
     outputs = {v.name: out for v, out in zip(vehicles, scene.vehicles)}
     out = scene.vehicles[0]
@@ -301,6 +334,7 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
         tmp.write_text(out.mjcf)
     run.write_table(STAGE, "trajectories.csv", trajectories_table(outputs))
     run.write_json(STAGE, "collisions.json", scene.collisions)
+    run.write_json(STAGE, "segments.json", [asdict(r) for r in scene.segments])
     run.write_table(STAGE, "bumpers.csv", bumpers_table(outputs))
     final = {  # a run that diverged at once has no last pose: its body stays as built
         v.name: (v.preset, *((o.bumper_crush_m[-1], o.bumper_turn_rad[-1]) if len(o.t_s) else (np.zeros(6), np.zeros(6))))
@@ -318,4 +352,6 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
         real_time_factor=out.real_time_factor, wall_time_s=out.wall_time_s,
         rms_error_before_contact_m=_rms(out.errors_before_contact), rms_error_after_contact_m=_rms(out.errors_after_contact),
         contact_t_s=out.release_t_s, vehicles={name: vehicle_figures(o) for name, o in outputs.items()},
+        followed_over_limit=[asdict(i) for i in out.followed_over_limit], segments=segments_summary(scene.segments, cfg.optimise),
+        path_library=scene.library,
     )  # fmt: skip

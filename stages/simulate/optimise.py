@@ -1,0 +1,375 @@
+"""Trajectory optimisation (paper section 4.2, figs. 7-8) and the path library search (4.3, eq. 3).
+
+The servo follows a *target* path; here the target is the input moved by offsets, so that the
+car, pushed off by what it cannot do (grip, braking), ends up on the input:
+
+* per segment (:mod:`segment`) three free parameters: the target's lateral offset (m, left of the
+  input's heading) at the segment's middle and at its end, and its along-track offset (m, ahead)
+  at the end. The offsets between knots blend by smoothsteps, so a knot moves the target only
+  between its neighbours: a segment's parameters do not change the target before its start, and
+  a segment optimised from its start state stays what it was once the later ones are set;
+* each candidate is rolled out from the segment's start state (``mj_setState``, never from
+  t = 0) to its end, and scored by the curve similarity delta_S of the segment against the input
+  and the transition similarity delta_T of its end against the input there (:mod:`similarity`);
+  a Nelder-Mead search minimises ``-ln delta_S - ln delta_T`` and stops as soon as both reach
+  their thresholds, or after ``rollouts_per_segment`` rollouts;
+* multi-stage (fig. 8): when a segment's transition still fails, the ``look_back`` segments
+  before it are optimised again together with it, from the state where the first of them starts;
+* the path library (eq. 3): before a search, the candidates of the library whose start speed,
+  length and start slope pass delta_L are rolled out with their parameters, best shape first; the
+  first that meets both thresholds is a hit and the search is skipped, else the best one seeds
+  the search (a miss). Every searched segment is stored.
+
+A segment that cannot reach delta_S keeps the best curve found (the closest one the car could
+drive) and is flagged with the limit its input exceeds there (:mod:`feasibility`), or
+``budget`` when the input was within the car's limits and the search ran out.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from typing import Annotated
+
+import numpy as np
+from pydantic import Field, NonNegativeInt, PositiveInt
+from scipy.optimize import minimize
+
+from stages.config import stage_config
+from stages.simulate.feasibility import find_infeasible
+from stages.simulate.library import LibraryEntry, PathLibrary, shape_of
+from stages.simulate.presets import VehiclePreset
+from stages.simulate.reference import build_reference
+from stages.simulate.rollout import Controller, Drive, rollout
+from stages.simulate.segment import Segment, SegmentationConfig, segment
+from stages.simulate.similarity import SegmentErrors, curve_similarity, segment_errors, transition_similarity
+from stages.simulate.world import World
+from stages.trajectory import Trajectory, from_positions
+
+Fraction = Annotated[float, Field(gt=0, le=1)]
+PARAMETERS = ("lateral_mid_m", "lateral_end_m", "along_end_m")
+"""A segment's free parameters, in the order of the search vector."""
+HIT_TOLERANCE = 0.01
+"""A library candidate that reaches its stored similarities within this reproduces them."""
+OPTIMISER_VERSION = 1
+"""Part of every library key: entries stored under another parameterisation do not match."""
+INITIAL_STEP_M = (0.3, 0.3, 0.5)
+"""The search's first simplex for an error of INITIAL_ERROR_M; scaled up with the segment's
+error (at most MAX_STEP_SCALE times)."""
+INITIAL_ERROR_M = 0.3
+MAX_STEP_SCALE = 10.0
+BOUNDS_M = ((-3.5, 3.5), (-3.5, 3.5), (-15.0, 15.0))
+"""How far a target knot may move: a lane's width sideways, and along the path what a car at
+speed covers in about half a second."""
+
+
+@stage_config
+class OptimiseConfig:
+    """The trajectory optimisation of paper section 4.2 and its path library (4.3)."""
+
+    enabled: bool = True
+    curve_similarity: Fraction = 0.9
+    """delta_S: a segment is done when its curve similarity reaches this (0.9: 0.105 m RMS)."""
+    transition_similarity: Fraction = 0.9
+    """delta_T: ... and its end state's similarity to the input there (0.9: 0.1 m, 3 deg or 5 %)."""
+    look_back: NonNegativeInt = 1
+    """Segments re-optimised with one whose transition fails (fig. 8's multi-stage)."""
+    rollouts_per_segment: PositiveInt = 40
+    """The search's budget per segment (and per window of the multi-stage search)."""
+    library: bool = True
+    """Look segments up in the path library and store the searched ones."""
+    library_path: str | None = None
+    """The library's SQLite file (default: $REENACT_LIBRARY, else the user's cache folder). Its
+    path and revision are part of the stage's fingerprint (not its bytes: a use is no change)."""
+    library_similarity: Fraction = 0.9
+    """delta_L1..3 of eq. 3: start speed, length and start slope ratios a candidate must reach."""
+    library_candidates: PositiveInt = 3
+    """Candidates tried (best shape first) before a search."""
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
+
+
+@dataclass(frozen=True)
+class SegmentReport:
+    """One segment of ``simulate/segments.json``."""
+
+    vehicle: str
+    index: int
+    t_start_s: float
+    t_end_s: float
+    start_reason: str
+    end_reason: str
+    curve_similarity: float
+    transition_similarity: float
+    errors: SegmentErrors
+    rollouts: int
+    library: str
+    """``servo`` (the servo alone met the thresholds: no lookup), ``hit`` (a library candidate did),
+    ``miss`` (searched, from the best candidate if it beat the servo) or ``off`` (searched, no library)."""
+    parameters: dict[str, float]
+    limit: str | None
+    """Why the segment misses delta_S: the limit its input exceeds, or ``budget``; None if it meets it."""
+
+
+@dataclass
+class Knots:
+    """The target's offsets at the knots: the input's start, then each segment's middle and end."""
+
+    arc_m: np.ndarray
+    lateral_m: np.ndarray
+    along_m: np.ndarray
+
+    def set(self, i: int, p: np.ndarray) -> None:
+        """Segment ``i``'s parameters (PARAMETERS order) into its knots 2i+1 (middle), 2i+2 (end)."""
+        self.lateral_m[2 * i + 1], self.lateral_m[2 * i + 2], self.along_m[2 * i + 2] = p
+        self.along_m[2 * i + 1] = (self.along_m[2 * i] + p[2]) / 2
+
+    def of(self, i: int) -> np.ndarray:
+        return np.array([self.lateral_m[2 * i + 1], self.lateral_m[2 * i + 2], self.along_m[2 * i + 2]])
+
+    def relative(self, i: int) -> np.ndarray:
+        """Segment ``i``'s parameters less its start's offsets: what the library stores."""
+        return self.of(i) - np.array([self.lateral_m[2 * i], self.lateral_m[2 * i], self.along_m[2 * i]])
+
+    def absolute(self, i: int, relative: np.ndarray) -> np.ndarray:
+        return relative + np.array([self.lateral_m[2 * i], self.lateral_m[2 * i], self.along_m[2 * i]])
+
+
+def smoothstep_blend(arc_m: np.ndarray, knot_arc_m: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Values at ``arc_m`` blended between neighbouring knots by 3u^2 - 2u^3 (C1, flat at the
+    knots, and local: a knot's value acts only between its neighbours); 0 before the first knot,
+    held after the last."""
+    j = np.clip(np.searchsorted(knot_arc_m, arc_m, side="right") - 1, 0, len(knot_arc_m) - 2)
+    span = np.maximum(knot_arc_m[j + 1] - knot_arc_m[j], 1e-9)
+    u = np.clip((arc_m - knot_arc_m[j]) / span, 0.0, 1.0)
+    blend = values[j] + (values[j + 1] - values[j]) * u * u * (3 - 2 * u)
+    return np.where(arc_m < knot_arc_m[0], 0.0, blend)
+
+
+def arc_length_m(path: Trajectory) -> np.ndarray:
+    return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(path.x), np.diff(path.y)))])
+
+
+def target_path(path: Trajectory, arc_m: np.ndarray, knots: Knots) -> Trajectory:
+    """``path`` (the lead path) moved by the knots' offsets: each sample slid ``along`` its arc
+    and ``lateral`` to the left of its heading; yaw and speed derived from the moved positions."""
+    if not (knots.lateral_m.any() or knots.along_m.any()):
+        return path
+    along = smoothstep_blend(arc_m, knots.arc_m, knots.along_m)
+    lateral = smoothstep_blend(arc_m, knots.arc_m, knots.lateral_m)
+    s = np.maximum.accumulate(np.clip(arc_m + along, 0.0, arc_m[-1]))  # never backwards along the path
+    x, y, yaw = (np.interp(s, arc_m, a) for a in (path.x, path.y, path.yaw))
+    moved = from_positions(path.t_s, x - lateral * np.sin(yaw), y + lateral * np.cos(yaw), path.z)
+    # at a standstill the derived heading is noise: keep the path's own
+    still = path.speed < 0.5
+    return replace(moved, yaw=np.where(still, path.yaw, moved.yaw), speed=np.where(still, path.speed, moved.speed))
+
+
+@dataclass
+class _Best:
+    cost: float
+    params: np.ndarray
+    drive: Drive
+    state: np.ndarray
+
+
+class _Done(Exception):
+    """Both thresholds met: the search stops."""
+
+
+@dataclass
+class VehicleOptimiser:
+    """The optimisation of one vehicle driven alone in ``world`` (its own world, one vehicle)."""
+
+    world: World
+    make_controller: Callable[[World], Controller]
+    """world -> Controller: the servo for a world whose reference is a target path."""
+    path: Trajectory
+    """The lead path the vehicle follows (lead-in, then the input)."""
+    traj: Trajectory
+    """The input (what the segments are judged against)."""
+    cfg: OptimiseConfig
+    library: PathLibrary | None = None
+    vehicle_key: str = ""
+    segments: list[Segment] = field(default_factory=list)
+    rollouts: int = 0
+
+    def __post_init__(self):
+        self.arc_m = arc_length_m(self.path)
+        self.t_bounds = np.array([self.traj.t_s[s.start] for s in self.segments] + [self.traj.t_s[self.segments[-1].stop]])
+        bounds_arc = np.interp(self.t_bounds, self.path.t_s, self.arc_m)
+        mids = (bounds_arc[:-1] + bounds_arc[1:]) / 2
+        arc = np.empty(2 * len(self.segments) + 1)
+        arc[0::2], arc[1::2] = bounds_arc, mids
+        self.knots = Knots(arc, np.zeros_like(arc), np.zeros_like(arc))
+
+    def _world_for(self, knots: Knots) -> World:
+        """A shallow copy of the world whose vehicle follows the target path of ``knots``."""
+        v = self.world.vehicles[0]
+        target = target_path(self.path, self.arc_m, knots)
+        world = copy.copy(self.world)
+        world.vehicles = (replace(v, reference=build_reference(target, v.preset.wheelbase_m, self.world.dt_s)),)
+        return world
+
+    def _evaluate(self, first: int, last: int, state: np.ndarray, knots: Knots) -> tuple[float, Drive, np.ndarray, list]:
+        """Segments ``first..last`` rolled out from ``state`` (at segment ``first``'s start)."""
+        world = self._world_for(knots)
+        run = rollout(world, state, [self.make_controller(world)], float(self.t_bounds[last + 1]), "hold")
+        self.rollouts += 1
+        drive = run.drives[0]
+        scores, cost = [], 0.0
+        for i in range(first, last + 1):
+            e = segment_errors(drive, self._input(i))
+            s, t = curve_similarity(e), transition_similarity(e)
+            scores.append((s, t, e))
+            cost += -np.log(max(s, 1e-300))
+        if last < len(self.segments) - 1:  # the input's last segment has no next one to join
+            cost += -np.log(max(scores[-1][1], 1e-300))
+        if run.diverged or not np.isfinite(cost):
+            cost = np.inf
+        return cost, drive, run.state, scores
+
+    def _input(self, i: int) -> Trajectory:
+        seg = self.segments[i]
+        return self.traj.take(slice(seg.start, seg.stop + 1))
+
+    def _joins(self, i: int, transition: float) -> bool:
+        """Segment ``i``'s end meets delta_T (the input's last segment has no next one to join)."""
+        return i == len(self.segments) - 1 or transition >= self.cfg.transition_similarity
+
+    def _meets(self, last: int, scores: list) -> bool:
+        return all(s >= self.cfg.curve_similarity for s, _, _ in scores) and self._joins(last, scores[-1][1])
+
+    def _search(self, first: int, last: int, state: np.ndarray, x0: np.ndarray) -> tuple[_Best, list]:
+        """Nelder-Mead over the parameters of segments ``first..last`` from ``x0``."""
+        n = last - first + 1
+        best: list = [None, None]
+
+        def objective(x: np.ndarray) -> float:
+            knots = copy.deepcopy(self.knots)
+            for j in range(n):
+                knots.set(first + j, x[3 * j : 3 * j + 3])
+            cost, drive, end_state, scores = self._evaluate(first, last, state, knots)
+            if best[0] is None or cost < best[0].cost:
+                best[0], best[1] = _Best(cost, x.copy(), drive, end_state), scores
+            if self._meets(last, scores):
+                raise _Done
+            return cost
+
+        budget = self.cfg.rollouts_per_segment
+        try:
+            if objective(x0) < np.inf:
+                # the first simplex as large as the error it has to remove (an overshoot of metres needs metres)
+                worst_m = max(e.max_m for _, _, e in best[1])
+                steps = np.tile(INITIAL_STEP_M, n) * np.clip(worst_m / INITIAL_ERROR_M, 1.0, MAX_STEP_SCALE)
+                simplex = np.vstack([x0, x0 + np.diag(steps)])
+                minimize(objective, x0, method="Nelder-Mead", bounds=BOUNDS_M * n,
+                         options={"maxfev": budget - 1, "initial_simplex": simplex, "xatol": 0.01, "fatol": 1e-4})  # fmt: skip
+        except _Done:
+            pass
+        return best[0], best[1]
+
+    def _reproduces(self, entry: LibraryEntry, scores: list) -> bool:
+        """A candidate's outcome is as good as what the search stored it with: the thresholds
+        met, or, on a segment beyond the car, the same best effort (within HIT_TOLERANCE)."""
+        s, t, _ = scores[-1]
+        stored_t = entry.params.get("transition_similarity", 1.0)
+        return s >= min(self.cfg.curve_similarity, entry.similarity) - HIT_TOLERANCE and (
+            self._joins(len(self.segments) - 1, t) or t >= min(self.cfg.transition_similarity, stored_t) - HIT_TOLERANCE
+        )
+
+    def _from_library(self, i: int, baseline: tuple) -> tuple[str, tuple]:
+        """eq. 3's candidates tried in turn, nearest shape first: ``hit`` and its outcome, or
+        ``miss`` and the best outcome seen (the servo's ``baseline`` included) to seed the search."""
+        best = baseline
+        if self.library is None:
+            return "off", best
+        seg = self._input(i)
+        shape = shape_of(seg.t_s, seg.x, seg.y, seg.speed)
+        delta = (self.cfg.library_similarity,) * 3
+        for entry in self.library.candidates(self.vehicle_key, shape, delta, limit=self.cfg.library_candidates):
+            outcome = self._try(i, self.knots.absolute(i, np.array([entry.params[k] for k in PARAMETERS])))
+            if self._meets(i, outcome[1]) or self._reproduces(entry, outcome[1]):
+                self.library.record_hit(entry.id)
+                return "hit", outcome
+            if outcome[0].cost < best[0].cost:
+                best = outcome
+        return "miss", best
+
+    def _try(self, i: int, params: np.ndarray) -> tuple[_Best, list]:
+        """Segment ``i`` alone with ``params``, from its start state."""
+        knots = copy.deepcopy(self.knots)
+        knots.set(i, params)
+        cost, drive, end_state, scores = self._evaluate(i, i, self.states[i], knots)
+        return _Best(cost, params, drive, end_state), scores
+
+    def run(self, state: np.ndarray) -> list[SegmentReport]:
+        """Every segment in order from the world state ``state`` (at the first segment's start):
+        the servo alone first; where it falls short, the library, then the search."""
+        n = len(self.segments)
+        self.states, self.scores = [state] + [None] * n, [None] * n
+        rollouts, sources, searched = [0] * n, ["servo"] * n, set()
+        for i in range(n):
+            before = self.rollouts
+            outcome = self._try(i, self.knots.of(i))
+            if not self._meets(i, outcome[1]):
+                sources[i], outcome = self._from_library(i, outcome)
+                if sources[i] != "hit":
+                    outcome = self._search(i, i, self.states[i], outcome[0].params)
+                    searched.add(i)
+            self._accept(i, *outcome)
+            if sources[i] not in ("servo", "hit") and not self._meets(i, self.scores[i : i + 1]):
+                first = i
+                while first > max(0, i - self.cfg.look_back) and sources[first - 1] not in ("servo", "hit"):
+                    first -= 1  # a segment the servo or the library served stays as it was: a re-run meets it again
+                x0 = np.concatenate([self.knots.of(j) for j in range(first, i + 1)])
+                if first < i:
+                    self._accept(first, *self._search(first, i, self.states[first], x0))  # never worse: x0 is its first try
+                    self._replay(first, i)
+                    searched.update(range(first, i + 1))
+            rollouts[i] = self.rollouts - before
+        for i in sorted(searched) if self.library is not None else ():
+            seg, (s, t, _) = self._input(i), self.scores[i]
+            params = {**dict(zip(PARAMETERS, map(float, self.knots.relative(i)))), "transition_similarity": t}
+            self.library.add(self.vehicle_key, shape_of(seg.t_s, seg.x, seg.y, seg.speed), params, s)
+        return [self._report(i, rollouts[i], sources[i]) for i in range(n)]
+
+    def _accept(self, first: int, best: _Best, scores: list) -> None:
+        """The search's best for segments ``first..`` into the knots, scores and end state."""
+        last = first + len(scores) - 1
+        for j in range(first, last + 1):
+            self.knots.set(j, best.params[3 * (j - first) : 3 * (j - first) + 3])
+            self.scores[j] = scores[j - first]
+        self.states[last + 1] = best.state
+
+    def _replay(self, first: int, last: int) -> None:
+        """The start states of segments ``first+1..last`` under the current knots (a window's
+        search rolled out only through its end)."""
+        for j in range(first, last):
+            self.states[j + 1] = self._evaluate(j, j, self.states[j], self.knots)[2]
+
+    def _report(self, i: int, rollouts: int, source: str) -> SegmentReport:
+        s, t, e = self.scores[i]
+        seg = self.segments[i]
+        limit = None
+        if s < self.cfg.curve_similarity:
+            issues = find_infeasible(self._input(i), self.world.vehicles[0].preset)
+            limit = issues[0].reason if issues else "budget"
+        return SegmentReport(
+            vehicle=self.world.vehicles[0].name, index=i, t_start_s=float(self.t_bounds[i]), t_end_s=float(self.t_bounds[i + 1]),
+            start_reason=seg.start_reason, end_reason=seg.end_reason, curve_similarity=s, transition_similarity=t, errors=e,
+            rollouts=rollouts, library=source, parameters=dict(zip(PARAMETERS, map(float, self.knots.of(i)))), limit=limit,
+        )  # fmt: skip
+
+    def target(self) -> Trajectory:
+        """The optimised target path (the lead path moved by every segment's offsets)."""
+        return target_path(self.path, self.arc_m, self.knots)
+
+
+def vehicle_key(preset: VehiclePreset, settings: dict) -> str:
+    """What a library entry was simulated with: the preset (friction included) and the
+    simulation's settings; entries match only the same key."""
+    blob = json.dumps({"preset": asdict(preset), **settings}, sort_keys=True, default=str)
+    return f"{preset.name}:{hashlib.sha256(blob.encode()).hexdigest()[:16]}"
