@@ -23,6 +23,7 @@ from stages.errors import InputError
 from pipeline.evaluation import fuse as fuse_bench
 from stages.gps import read_gps
 from pipeline.evaluation import crash as crash_bench
+from pipeline.evaluation import optimise as optimise_bench
 from pipeline.evaluation import simulate as simulate_bench
 from pipeline.evaluation.ground_truth import camera_truth, vehicle_truth
 from pipeline.evaluation.poses import pose_errors
@@ -183,13 +184,19 @@ def format_markdown(report: dict) -> str:
     for section, figures in section_rows(rows).items():
         lines += ["", f"## {section}", "", "| figure | " + " | ".join(rows) + " |", "|---" * (len(rows) + 1) + "|"]
         lines += [f"| {f} | " + " | ".join(cells) + " |" for f, cells in figures]
-    scenes = report.get("scenes", {})
-    if scenes:
-        figures = list(next(iter(scenes.values())))
-        lines += ["", "## scenes (sedans on generated streets, no video; simulated s over wall s, best of `runs`)", ""]
-        lines += ["| scene | " + " | ".join(figures) + " |", "|---" * (len(figures) + 1) + "|"]
-        lines += [f"| {name} | " + " | ".join(_cell(row[f]) for f in figures) + " |" for name, row in scenes.items()]
+    lines += _row_table("scenes (sedans on generated streets, no video; simulated s over wall s, best of `runs`)", "scene", report.get("scenes", {}))
+    lines += _row_table("stress set (sample_videos/stress.py; deviations in m from the input at its times; optimisation wall s over "
+                        "the segments, cold on an empty library, warm on the same library again)", "case", report.get("stress", {}))  # fmt: skip
     return "\n".join(lines) + "\n"
+
+
+def _row_table(title: str, key: str, rows: dict[str, dict]) -> list[str]:
+    """A report-level table: a row per entry of ``rows``, a column per figure."""
+    if not rows:
+        return []
+    figures = list(next(iter(rows.values())))
+    lines = ["", f"## {title}", "", f"| {key} | " + " | ".join(figures) + " |", "|---" * (len(figures) + 1) + "|"]
+    return lines + [f"| {name} | " + " | ".join(_cell(row[f]) for f in figures) + " |" for name, row in rows.items()]
 
 
 def git_commit(root: Path = SAMPLE_VIDEOS.parent) -> str:
@@ -219,6 +226,7 @@ def run_bench(clips: list[Path] | None, out: Path, quiet: bool, echo: Callable[[
     commit = git_commit()  # the code measured is the code at the start
     # the scenes first, in a fresh process: after the clips' sfm runs the same scenes ran 15-20 % slower
     scenes = simulate_bench.bench_scenes()
+    stress = optimise_bench.bench_stress()
     with tempfile.TemporaryDirectory(prefix="reenact-bench-") as tmp:
         for clip in clips:
             run = prepare_run(clip, Path(tmp) / clip.name, quiet=True)
@@ -230,6 +238,7 @@ def run_bench(clips: list[Path] | None, out: Path, quiet: bool, echo: Callable[[
         "packages": package_versions(),
         "clips": rows,
         "scenes": scenes,
+        "stress": stress,
     }
     write_json(out / "bench.json", report)
     markdown = (out if custom_clips else SAMPLE_VIDEOS) / "BENCHMARKS.md"

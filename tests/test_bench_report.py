@@ -1,6 +1,8 @@
 """The benchmark's report: BENCHMARKS.md names the run it comes from and holds every figure."""
 from __future__ import annotations
 
+import pytest
+
 from pipeline.bench import format_markdown
 from pipeline.evaluation.simulate import bench_scenes
 
@@ -39,3 +41,21 @@ def test_scene_benchmark_drives_every_vehicle_of_each_size():
     assert list(rows) == ["1_vehicles", "3_vehicles"]
     for row in rows.values():
         assert row["real_time_factor"] > 0 and row["worst_rms_m"] < 0.01 and row["collisions"] == 0
+
+
+def test_the_report_has_a_row_per_stress_case():
+    report = REPORT | {"stress": {"hairpin_15m_40kmh": {"servo_max_m": 12.9, "optimised_max_m": 2.1, "warm_hit_rate": None}}}
+    lines = format_markdown(report).splitlines()
+    assert "| case | servo_max_m | optimised_max_m | warm_hit_rate |" in lines
+    assert "| hairpin_15m_40kmh | 12.9 | 2.1 |  |" in lines
+
+
+@pytest.mark.slow
+def test_the_stress_benchmark_runs_a_case_cold_then_warm(tmp_path):
+    from pipeline.evaluation.optimise import bench_case, stress_set
+
+    stress = stress_set()
+    case = next(c for c in stress.stress_cases() if c.name.startswith("hairpin"))
+    row = bench_case(case, stress.case_preset(case), tmp_path / "library.sqlite")
+    assert row["optimised_max_m"] < row["servo_max_m"] and row["searched"] > 0
+    assert row["warm_hit_rate"] == 1.0 and row["cold_over_warm"] > 1.0

@@ -1,28 +1,33 @@
 """Trajectory optimisation (paper section 4.2, figs. 7-8) and the path library search (4.3, eq. 3).
 
 The servo follows a *target* path; here the target is the input moved by offsets, so that the
-car, pushed off by what it cannot do (grip, braking), ends up on the input:
+car, pushed off by what it cannot do (grip, braking), ends up nearer the input. Per segment
+(:mod:`segment`), in order, each from the state where the previous one ended (``mj_setState``,
+never re-simulated from t = 0):
 
-* per segment (:mod:`segment`) three free parameters: the target's lateral offset (m, left of the
-  input's heading) at the segment's middle and at its end, and its along-track offset (m, ahead)
-  at the end. The offsets between knots blend by smoothsteps, so a knot moves the target only
-  between its neighbours: a segment's parameters do not change the target before its start, and
-  a segment optimised from its start state stays what it was once the later ones are set;
-* each candidate is rolled out from the segment's start state (``mj_setState``, never from
-  t = 0) to its end, and scored by the curve similarity delta_S of the segment against the input
-  and the transition similarity delta_T of its end against the input there (:mod:`similarity`);
-  a Nelder-Mead search minimises ``-ln delta_S - ln delta_T`` and stops as soon as both reach
-  their thresholds, or after ``rollouts_per_segment`` rollouts;
-* multi-stage (fig. 8): when a segment's transition still fails, the ``look_back`` segments
-  before it are optimised again together with it, from the state where the first of them starts;
-* the path library (eq. 3): before a search, the candidates of the library whose start speed,
-  length and start slope pass delta_L are rolled out with their parameters, best shape first; the
-  first that meets both thresholds is a hit and the search is skipped, else the best one seeds
-  the search (a miss). Every searched segment is stored.
+1. the servo alone (no offsets of its own: the target returns to the input from where the
+   previous segment's offsets left it): a segment it drives within delta_S (and delta_T at its end) is done in one rollout, and nothing of the
+   library can change it (an input a car can drive is followed as closely as the servo can);
+2. else the path library (eq. 3): the candidates whose start speed, length and start slope pass
+   delta_L are rolled out with their parameters, nearest shape first; the first that meets both
+   thresholds, or reproduces the best effort it was stored with (a segment beyond the car), is a
+   hit;
+3. else a Nelder-Mead search over three parameters: the target's lateral offset (m, left of the
+   input's heading) at the segment's middle and end, and its along-track offset (m) at the end,
+   from the best candidate (or the servo) and a first simplex as large as the error to remove.
+   It minimises ``-ln delta_S - ln delta_T`` (:mod:`similarity`; no delta_T after the input's last
+   segment) and stops as soon as both thresholds are met, or after ``rollouts_per_segment``;
+4. multi-stage (fig. 8): a searched segment still short of the thresholds is searched again
+   together with the ``look_back`` searched segments before it, from the state where the first of
+   them starts (segments the servo or the library served stay as they are, so a second run on
+   the same input meets them again).
 
-A segment that cannot reach delta_S keeps the best curve found (the closest one the car could
-drive) and is flagged with the limit its input exceeds there (:mod:`feasibility`), or
-``budget`` when the input was within the car's limits and the search ran out.
+The offsets between knots (each segment's start, middle and end) blend by smoothsteps, so a knot
+moves the target only between its neighbours: setting a segment's parameters changes nothing
+before its start. Every searched segment is stored in the library with its parameters relative
+to its start's offsets. A segment that cannot reach delta_S keeps the best curve found (the
+closest one the car drove) and is flagged with the limit its input exceeds there
+(:mod:`feasibility`), or ``budget`` when the input was within the car's limits.
 """
 from __future__ import annotations
 
@@ -77,7 +82,7 @@ class OptimiseConfig:
     """delta_T: ... and its end state's similarity to the input there (0.9: 0.1 m, 3 deg or 5 %)."""
     look_back: NonNegativeInt = 1
     """Segments re-optimised with one whose transition fails (fig. 8's multi-stage)."""
-    rollouts_per_segment: PositiveInt = 40
+    rollouts_per_segment: PositiveInt = 80
     """The search's budget per segment (and per window of the multi-stage search)."""
     library: bool = True
     """Look segments up in the path library and store the searched ones."""
@@ -105,6 +110,8 @@ class SegmentReport:
     transition_similarity: float
     errors: SegmentErrors
     rollouts: int
+    wall_s: float
+    """Wall time the segment's rollouts took (its look-back's included)."""
     library: str
     """``servo`` (the servo alone met the thresholds: no lookup), ``hit`` (a library candidate did),
     ``miss`` (searched, from the best candidate if it beat the servo) or ``off`` (searched, no library)."""
@@ -310,9 +317,9 @@ class VehicleOptimiser:
         the servo alone first; where it falls short, the library, then the search."""
         n = len(self.segments)
         self.states, self.scores = [state] + [None] * n, [None] * n
-        rollouts, sources, searched = [0] * n, ["servo"] * n, set()
+        rollouts, wall_s, sources, searched = [0] * n, [0.0] * n, ["servo"] * n, set()
         for i in range(n):
-            before = self.rollouts
+            before, started = self.rollouts, time.perf_counter()
             outcome = self._try(i, self.knots.of(i))
             if not self._meets(i, outcome[1]):
                 sources[i], outcome = self._from_library(i, outcome)
@@ -329,12 +336,12 @@ class VehicleOptimiser:
                     self._accept(first, *self._search(first, i, self.states[first], x0))  # never worse: x0 is its first try
                     self._replay(first, i)
                     searched.update(range(first, i + 1))
-            rollouts[i] = self.rollouts - before
+            rollouts[i], wall_s[i] = self.rollouts - before, time.perf_counter() - started
         for i in sorted(searched) if self.library is not None else ():
             seg, (s, t, _) = self._input(i), self.scores[i]
             params = {**dict(zip(PARAMETERS, map(float, self.knots.relative(i)))), "transition_similarity": t}
             self.library.add(self.vehicle_key, shape_of(seg.t_s, seg.x, seg.y, seg.speed), params, s)
-        return [self._report(i, rollouts[i], sources[i]) for i in range(n)]
+        return [self._report(i, rollouts[i], wall_s[i], sources[i]) for i in range(n)]
 
     def _accept(self, first: int, best: _Best, scores: list) -> None:
         """The search's best for segments ``first..`` into the knots, scores and end state."""
@@ -350,7 +357,7 @@ class VehicleOptimiser:
         for j in range(first, last):
             self.states[j + 1] = self._evaluate(j, j, self.states[j], self.knots)[2]
 
-    def _report(self, i: int, rollouts: int, source: str) -> SegmentReport:
+    def _report(self, i: int, rollouts: int, wall_s: float, source: str) -> SegmentReport:
         s, t, e = self.scores[i]
         seg = self.segments[i]
         limit = None
@@ -360,7 +367,7 @@ class VehicleOptimiser:
         return SegmentReport(
             vehicle=self.world.vehicles[0].name, index=i, t_start_s=float(self.t_bounds[i]), t_end_s=float(self.t_bounds[i + 1]),
             start_reason=seg.start_reason, end_reason=seg.end_reason, curve_similarity=s, transition_similarity=t, errors=e,
-            rollouts=rollouts, library=source, parameters=dict(zip(PARAMETERS, map(float, self.knots.of(i)))), limit=limit,
+            rollouts=rollouts, wall_s=wall_s, library=source, parameters=dict(zip(PARAMETERS, map(float, self.knots.of(i)))), limit=limit,
         )  # fmt: skip
 
     def target(self) -> Trajectory:
