@@ -167,3 +167,28 @@ def test_the_recording_shows_the_sfm_points_on_the_road_the_car_drove(pipeline_r
     rows = rows_per_entity(run.path("compare", "recording.rrd"))
     assert {"/world/sfm/points", "/world/sfm/cameras/0", "/world/fused/sigma"} <= set(rows)
     assert rows["/world/camera"] == len(inputs.frame_t_s)
+
+
+def _before(table: dict, rows: np.ndarray, t_end_s: float) -> dict:
+    rows = rows & (table["t_s"] < t_end_s)
+    return {k: table[k][rows] for k in ("t_s", "x", "y", "yaw", "speed")}
+
+
+def test_the_simulated_car_is_no_farther_from_the_truth_than_the_fused_path_and_raises_no_flag(pipeline_run):
+    """Before the first contact (the truth's or the simulation's, the earlier): the simulated ego
+    path's ATE and RPE over 1 s against the true path are at most the fused path's (the estimate's
+    noise asks accelerations the car does not make, and it follows within delta_S regardless), and
+    the fused input raises no 'infeasible' flag, as the true one raises none
+    (test_simulate_sample_clips)."""
+    clip, run = pipeline_run
+    stats = run.read_json("simulate", "stats.json")
+    t_end_s = min(crash_facts(clip)["first_contact_t_s"], stats["contact_t_s"] or np.inf)
+    t = vehicle_truth(clip)
+    truth = {"t_s": t.t_s, "x": t.x, "y": t.y, "yaw": t.yaw, "speed": t.speed}
+    fused, simulated = run.read_table("fuse", "trajectory.csv"), run.read_table("simulate", "trajectories.csv")
+    ego = (simulated["vehicle"] == run.scene().ego.name) & (simulated["t_s"] >= fused["t_s"][0])
+    e_fused = metrics.trajectory_errors(_before(fused, np.ones(len(fused["t_s"]), bool), t_end_s), truth)
+    e_sim = metrics.trajectory_errors(_before(simulated, ego, t_end_s), truth)
+    assert e_sim.ate_m <= e_fused.ate_m + 0.005 and e_sim.rpe_m <= e_fused.rpe_m + 0.005
+    assert stats["infeasible"] == []
+    assert stats["segments"]["below_curve_similarity"] == 0
