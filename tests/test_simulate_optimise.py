@@ -41,9 +41,9 @@ def test_a_knot_moves_the_target_only_between_its_neighbours():
 def test_zero_offsets_leave_the_target_the_input_and_a_lateral_one_moves_it_sideways():
     path = straight()
     arc_m = path.x - path.x[0]
-    zero = Knots(np.array([0.0, 50.0, 100.0]), np.zeros(3), np.zeros(3))
+    zero = Knots.zeros(np.array([0.0, 50.0, 100.0]))
     assert target_path(path, arc_m, zero) is path
-    left = target_path(path, arc_m, Knots(np.array([0.0, 10.0, 100.0]), np.array([0.0, 0.5, 0.5]), np.zeros(3)))
+    left = target_path(path, arc_m, Knots(np.array([0.0, 10.0, 100.0]), np.array([[0.0, 0.5, 0.5], [0.0] * 3, [0.0] * 3])))
     inside = arc_m > 10.0
     assert np.allclose(left.y[inside], 0.5) and np.allclose(left.x, path.x)
 
@@ -133,20 +133,9 @@ def test_two_runs_at_once_on_one_library_both_land_every_entry(tmp_path):
     assert PathLibrary(path).stats()["entries"] == sum(searched)
 
 
-STRESS_GAPS = {
-    "lane_change_80kmh_dry": 0.52, "lane_change_100kmh_dry": 0.56, "lane_change_80kmh_wet": 0.54,
-    "lane_change_80kmh_dry_van": 0.79, "emergency_stop_100kmh": 0.52,
-}
-"""Cases where the optimised worst deviation is more than half the servo's (the measured ratio):
-far past the grip limit the servo's pursuit steers hard at every error, its grip governor brakes,
-and the car falls seconds behind; target offsets per segment win back only part of it."""
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("case", stress_cases(), ids=lambda c: c.name)
-def test_on_the_stress_set_the_optimiser_halves_the_servos_worst_deviation(case, request):
-    if case.name in STRESS_GAPS:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=f"optimised / servo worst deviation {STRESS_GAPS[case.name]}"))
+def test_on_the_stress_set_the_optimiser_halves_the_servos_worst_deviation(case):
     servo = simulate_scene([SceneVehicle("ego", case_preset(case), case.trajectory)]).vehicles[0]
     out = simulate_scene([SceneVehicle("ego", case_preset(case), case.trajectory)], optimise=OptimiseConfig(library=False))
     assert servo.errors.max_m > 0.1

@@ -76,3 +76,28 @@ def test_measurement_noise_is_smoothed_not_chased():
     out = simulate_vehicle(noisy, SEDAN)
     x, y = np.interp(clean.t_s, out.t_s, out.x), np.interp(clean.t_s, out.t_s, out.y)
     assert np.sqrt(np.mean((x - clean.x) ** 2 + (y - clean.y) ** 2)) <= 0.03  # closer to the truth than the data
+
+
+def test_at_speed_the_steering_stops_where_the_tyres_grip_ends():
+    """A demand past the grip angle (atan(L mu g / v^2)) is held there; at a crawl the preset's
+    own steering limit is the tighter one."""
+    from stages.simulate.actuation import Actuation
+
+    p = PRESETS["sedan"]
+    actuation = Actuation([p], dt_s=0.01)
+    for speed_m_s in (25.0, 2.0):
+        memory = np.zeros((4, 1))
+        for _ in range(200):  # past the steering rate limit
+            steer = actuation.command(np.array([0.6]), np.zeros(1), np.zeros(1, bool), np.array([speed_m_s]), memory).steer_rad[0]
+        grip_angle = np.arctan(p.wheelbase_m * p.tyre_friction * 9.81 / speed_m_s**2)
+        assert steer == pytest.approx(min(grip_angle, max_bicycle_steer_rad(p)))
+
+
+def test_a_raised_governor_share_lets_the_car_keep_its_speed_through_the_curve():
+    from stages.simulate.actuation import Actuation
+
+    actuation = Actuation([PRESETS["sedan"]], dt_s=0.01)
+    drive_n, speed = np.array([1000.0]), np.array([20.0])
+    steer = np.array([0.06])  # v^2 tan(0.06) / L = 8.9 m/s^2, past the usable 0.8 mu g = 7.8
+    assert actuation.grip_limited_force_n(drive_n, speed, steer)[0] < 0  # brakes
+    assert actuation.grip_limited_force_n(drive_n, speed, steer, share=1.5)[0] == 1000.0

@@ -7,7 +7,13 @@ within the preset's angle and rate limits, and a stopped reference is held with 
 
 A grip governor keeps a car that has fallen behind on an infeasible stretch from doing worse: it
 never drives faster than the tyres can carry through the curve it is steering
-(``v^2 * tan(steer) / wheelbase <= usable grip``); a feasible input never reaches that speed.
+(``v^2 * tan(steer) / wheelbase <= usable grip``); a feasible input never reaches that speed. The
+optimiser may raise its threshold on a segment (the reference's ``governor_share``), so that the
+car keeps its speed and runs wide rather than falling behind. The steering itself stops at the
+angle whose curve the tyres' full grip carries at the car's speed: beyond it the front tyres only
+scrub, and a pursuit that kept turning at every lateral error slid the car out (the stress set's
+80 km/h lane change: 37.6 m worst deviation without the stop, 17.7 m with it; the sample clips'
+drives never reach it).
 """
 from __future__ import annotations
 
@@ -81,6 +87,11 @@ def along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, s: VehicleStates) -> np.
     return (ref_x - s.x) * ref_cos + (ref_y - s.y) * ref_sin
 
 
+def governor_share(ref: Reference) -> np.ndarray:
+    """Per reference sample, the grip governor's threshold over the usable grip (1: as the preset)."""
+    return np.ones(len(ref)) if ref.governor_share is None else ref.governor_share
+
+
 class Actuation:
     """Clamps the controllers' steering and force to what each vehicle's preset allows."""
 
@@ -92,24 +103,33 @@ class Actuation:
         self.max_brake_nm = preset_array(presets, lambda p: max_brake_torques_nm(p).sum())
         self.mass_kg = preset_array(presets, "mass_kg")
         self.grip_m_s2 = preset_array(presets, lambda p: USABLE_GRIP * p.tyre_friction * GRAVITY_M_S2)
+        self.full_grip_m_s2 = preset_array(presets, lambda p: p.tyre_friction * GRAVITY_M_S2)
         self.wheelbase_m = preset_array(presets, "wheelbase_m")
 
-    def grip_limited_force_n(self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray) -> np.ndarray:
-        """``force_n``, or a braking force where a car is too fast for the curve it steers."""
+    def grip_steer_rad(self, speed_m_s: np.ndarray) -> np.ndarray:
+        """The steering angle whose curve the tyres' full grip carries at ``speed_m_s``: turning
+        further only scrubs the front tyres (and a pursuit that does so at speed slides the car)."""
+        return np.arctan(self.wheelbase_m * self.full_grip_m_s2 / np.maximum(np.abs(speed_m_s), 1.0) ** 2)
+
+    def grip_limited_force_n(self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, share: np.ndarray | float = 1.0) -> np.ndarray:
+        """``force_n``, or a braking force where a car is too fast for the curve it steers (its
+        usable grip times ``share``: above 1 the governor lets the car run wide instead)."""
+        grip_m_s2 = self.grip_m_s2 * share
         curvature = np.abs(np.tan(steer_rad)) / self.wheelbase_m
-        over = curvature * speed_m_s**2 > self.grip_m_s2
+        over = curvature * speed_m_s**2 > grip_m_s2
         if not over.any():
             return force_n
-        limit_m_s = np.sqrt(self.grip_m_s2 / np.where(over, curvature, 1.0))
+        limit_m_s = np.sqrt(grip_m_s2 / np.where(over, curvature, 1.0))
         return np.where(over, np.minimum(force_n, self.mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s)), force_n)
 
-    def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray) -> Commands:
+    def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray, governor_share=1.0) -> Commands:
         """The commands within the limits; the steering angle reached is written to ``memory[STEER_SLOT]``."""
+        limit = np.minimum(self.max_steer_rad, self.grip_steer_rad(speed_m_s))
         step = clamp(steer_rad - memory[STEER_SLOT], -self.max_steer_step_rad, self.max_steer_step_rad)
-        steer = clamp(memory[STEER_SLOT] + step, -self.max_steer_rad, self.max_steer_rad)
+        steer = clamp(memory[STEER_SLOT] + step, -limit, limit)
         memory[STEER_SLOT] = steer
         hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
-        force_n = self.grip_limited_force_n(force_n, speed_m_s, steer)
+        force_n = self.grip_limited_force_n(force_n, speed_m_s, steer, governor_share)
         torque = clamp(force_n * self.wheel_radius_m, -self.max_brake_nm, self.max_drive_nm)
         return Commands(steer, np.where(hold, 0.0, torque), hold)
 
@@ -127,6 +147,8 @@ class GroupController:
         self.table = world.per_step(self.vehicles, self.per_sample)
         """(n_steps, rows, vehicles)."""
         self.hold = world.per_step(self.vehicles, lambda v: standstill(v.reference, lookahead_s)[None])[:, 0]
+        self.governor_share = world.per_step(self.vehicles, lambda v: governor_share(v.reference)[None])[:, 0]
+        """(n_steps, vehicles): the grip governor's threshold over the usable grip (the optimiser's)."""
         self.actuation = Actuation(presets, world.dt_s)
 
     def per_sample(self, vehicle: WorldVehicle) -> np.ndarray:

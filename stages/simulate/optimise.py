@@ -12,9 +12,11 @@ never re-simulated from t = 0):
    delta_L are rolled out with their parameters, nearest shape first; the first that meets both
    thresholds, or reproduces the best effort it was stored with (a segment beyond the car), is a
    hit;
-3. else a Nelder-Mead search over three parameters: the target's lateral offset (m, left of the
-   input's heading) at the segment's middle and end, and its along-track offset (m) at the end,
-   from the best candidate (or the servo) and a first simplex as large as the error to remove.
+3. else a Nelder-Mead search over four parameters: the target's lateral offset (m, left of the
+   input's heading) at the segment's middle and end, its along-track offset (m) at the end, and
+   the grip governor's slack at the end (its threshold over the usable grip, less 1: where the
+   car cannot make the curve, whether it slows or keeps its speed and runs wide), from the best
+   candidate (or the servo) and a first simplex as large as the error to remove.
    It minimises ``-ln delta_S - ln delta_T`` (:mod:`similarity`; no delta_T after the input's last
    segment) and stops as soon as both thresholds are met, or after ``rollouts_per_segment``;
 4. multi-stage (fig. 8): a searched segment still short of the thresholds is searched again
@@ -47,7 +49,7 @@ from stages.config import stage_config
 from stages.simulate.feasibility import find_infeasible
 from stages.simulate.library import LibraryEntry, PathLibrary, shape_of
 from stages.simulate.presets import VehiclePreset
-from stages.simulate.reference import build_reference
+from stages.simulate.reference import Reference, build_reference
 from stages.simulate.rollout import Controller, Drive, rollout
 from stages.simulate.segment import Segment, SegmentationConfig, segment
 from stages.simulate.similarity import SegmentErrors, curve_similarity, segment_errors, transition_similarity
@@ -55,20 +57,22 @@ from stages.simulate.world import World
 from stages.trajectory import Trajectory, from_positions
 
 Fraction = Annotated[float, Field(gt=0, le=1)]
-PARAMETERS = ("lateral_mid_m", "lateral_end_m", "along_end_m")
+PARAMETERS = ("lateral_mid_m", "lateral_end_m", "along_end_m", "governor_slack_end")
+P = len(PARAMETERS)
 """A segment's free parameters, in the order of the search vector."""
 HIT_TOLERANCE = 0.01
 """A library candidate that reaches its stored similarities within this reproduces them."""
-OPTIMISER_VERSION = 1
+OPTIMISER_VERSION = 2
 """Part of every library key: entries stored under another parameterisation do not match."""
-INITIAL_STEP_M = (0.3, 0.3, 0.5)
+INITIAL_STEP_M = (0.3, 0.3, 0.5, 0.3)
 """The search's first simplex for an error of INITIAL_ERROR_M; scaled up with the segment's
 error (at most MAX_STEP_SCALE times)."""
 INITIAL_ERROR_M = 0.3
 MAX_STEP_SCALE = 10.0
-BOUNDS_M = ((-3.5, 3.5), (-3.5, 3.5), (-15.0, 15.0))
+BOUNDS_M = ((-3.5, 3.5), (-3.5, 3.5), (-15.0, 15.0), (0.0, 3.0))
 """How far a target knot may move: a lane's width sideways, and along the path what a car at
-speed covers in about half a second."""
+speed covers in about half a second; the governor up to four times the usable grip (a car that
+keeps its speed through a curve it cannot make, rather than fall behind)."""
 
 
 @stage_config
@@ -122,26 +126,52 @@ class SegmentReport:
 
 @dataclass
 class Knots:
-    """The target's offsets at the knots: the input's start, then each segment's middle and end."""
+    """The target's offsets at the knots (the input's start, then each segment's middle and
+    end), one row a channel: lateral (m), along (m) and the grip governor's slack (its
+    threshold over the usable grip, less 1)."""
 
     arc_m: np.ndarray
-    lateral_m: np.ndarray
-    along_m: np.ndarray
+    values: np.ndarray
+    """(3, knots)."""
+
+    @classmethod
+    def zeros(cls, arc_m: np.ndarray) -> "Knots":
+        return cls(arc_m, np.zeros((3, len(arc_m))))
+
+    @property
+    def lateral_m(self) -> np.ndarray:
+        return self.values[0]
+
+    @property
+    def along_m(self) -> np.ndarray:
+        return self.values[1]
+
+    @property
+    def governor_slack(self) -> np.ndarray:
+        return self.values[2]
 
     def set(self, i: int, p: np.ndarray) -> None:
-        """Segment ``i``'s parameters (PARAMETERS order) into its knots 2i+1 (middle), 2i+2 (end)."""
-        self.lateral_m[2 * i + 1], self.lateral_m[2 * i + 2], self.along_m[2 * i + 2] = p
-        self.along_m[2 * i + 1] = (self.along_m[2 * i] + p[2]) / 2
+        """Segment ``i``'s parameters (PARAMETERS order) into its knots 2i+1 (middle) and 2i+2
+        (end); the along and governor channels are halfway at the middle."""
+        v, mid, end = self.values, 2 * i + 1, 2 * i + 2
+        v[0, mid], v[0, end], v[1, end], v[2, end] = p
+        v[1:, mid] = (v[1:, 2 * i] + v[1:, end]) / 2
 
     def of(self, i: int) -> np.ndarray:
-        return np.array([self.lateral_m[2 * i + 1], self.lateral_m[2 * i + 2], self.along_m[2 * i + 2]])
+        v, mid, end = self.values, 2 * i + 1, 2 * i + 2
+        return np.array([v[0, mid], v[0, end], v[1, end], v[2, end]])
+
+    def start_of(self, i: int) -> np.ndarray:
+        """Segment ``i``'s start knot in the parameters' order."""
+        v = self.values[:, 2 * i]
+        return np.array([v[0], v[0], v[1], v[2]])
 
     def relative(self, i: int) -> np.ndarray:
-        """Segment ``i``'s parameters less its start's offsets: what the library stores."""
-        return self.of(i) - np.array([self.lateral_m[2 * i], self.lateral_m[2 * i], self.along_m[2 * i]])
+        """Segment ``i``'s parameters less its start's: what the library stores."""
+        return self.of(i) - self.start_of(i)
 
     def absolute(self, i: int, relative: np.ndarray) -> np.ndarray:
-        return relative + np.array([self.lateral_m[2 * i], self.lateral_m[2 * i], self.along_m[2 * i]])
+        return relative + self.start_of(i)
 
 
 def smoothstep_blend(arc_m: np.ndarray, knot_arc_m: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -172,6 +202,16 @@ def target_path(path: Trajectory, arc_m: np.ndarray, knots: Knots) -> Trajectory
     # at a standstill the derived heading is noise: keep the path's own
     still = path.speed < 0.5
     return replace(moved, yaw=np.where(still, path.yaw, moved.yaw), speed=np.where(still, path.speed, moved.speed))
+
+
+def target_reference(path: Trajectory, arc_m: np.ndarray, knots: Knots, wheelbase_m: float, dt_s: float) -> Reference:
+    """The reference the servo follows: :func:`target_path` resampled, with the knots' grip
+    governor threshold where one is raised."""
+    ref = build_reference(target_path(path, arc_m, knots), wheelbase_m, dt_s)
+    if not knots.governor_slack.any():
+        return ref
+    slack = smoothstep_blend(np.interp(ref.t_s, path.t_s, arc_m), knots.arc_m, knots.governor_slack)
+    return replace(ref, governor_share=1.0 + slack)
 
 
 @dataclass
@@ -210,14 +250,13 @@ class VehicleOptimiser:
         mids = (bounds_arc[:-1] + bounds_arc[1:]) / 2
         arc = np.empty(2 * len(self.segments) + 1)
         arc[0::2], arc[1::2] = bounds_arc, mids
-        self.knots = Knots(arc, np.zeros_like(arc), np.zeros_like(arc))
+        self.knots = Knots.zeros(arc)
 
     def _world_for(self, knots: Knots) -> World:
         """A shallow copy of the world whose vehicle follows the target path of ``knots``."""
         v = self.world.vehicles[0]
-        target = target_path(self.path, self.arc_m, knots)
         world = copy.copy(self.world)
-        world.vehicles = (replace(v, reference=build_reference(target, v.preset.wheelbase_m, self.world.dt_s)),)
+        world.vehicles = (replace(v, reference=target_reference(self.path, self.arc_m, knots, v.preset.wheelbase_m, self.world.dt_s)),)
         return world
 
     def _evaluate(self, first: int, last: int, state: np.ndarray, knots: Knots) -> tuple[float, Drive, np.ndarray, list]:
@@ -257,7 +296,7 @@ class VehicleOptimiser:
         def objective(x: np.ndarray) -> float:
             knots = copy.deepcopy(self.knots)
             for j in range(n):
-                knots.set(first + j, x[3 * j : 3 * j + 3])
+                knots.set(first + j, x[P * j : P * (j + 1)])
             cost, drive, end_state, scores = self._evaluate(first, last, state, knots)
             if best[0] is None or cost < best[0].cost:
                 best[0], best[1] = _Best(cost, x.copy(), drive, end_state), scores
@@ -347,7 +386,7 @@ class VehicleOptimiser:
         """The search's best for segments ``first..`` into the knots, scores and end state."""
         last = first + len(scores) - 1
         for j in range(first, last + 1):
-            self.knots.set(j, best.params[3 * (j - first) : 3 * (j - first) + 3])
+            self.knots.set(j, best.params[P * (j - first) : P * (j - first + 1)])
             self.scores[j] = scores[j - first]
         self.states[last + 1] = best.state
 
@@ -370,9 +409,9 @@ class VehicleOptimiser:
             rollouts=rollouts, wall_s=wall_s, library=source, parameters=dict(zip(PARAMETERS, map(float, self.knots.of(i)))), limit=limit,
         )  # fmt: skip
 
-    def target(self) -> Trajectory:
-        """The optimised target path (the lead path moved by every segment's offsets)."""
-        return target_path(self.path, self.arc_m, self.knots)
+    def target(self) -> Reference:
+        """What the vehicle follows once optimised: the lead path moved by every segment's offsets."""
+        return target_reference(self.path, self.arc_m, self.knots, self.world.vehicles[0].preset.wheelbase_m, self.world.dt_s)
 
 
 def vehicle_key(preset: VehiclePreset, settings: dict) -> str:

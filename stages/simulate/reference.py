@@ -81,6 +81,8 @@ class Reference(Trajectory):
     """Arc length along the front-axle path (m)."""
     n_input: int
     """Samples up to the input's end; later ones are the straight pad."""
+    governor_share: np.ndarray | None = None
+    """Per sample, the grip governor's threshold over the usable grip (the optimiser's), or None: 1."""
 
     def index_after(self, dt_s: float) -> np.ndarray:
         """Per sample, the index ``dt_s`` later (clamped to the last sample)."""

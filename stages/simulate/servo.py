@@ -129,4 +129,4 @@ class PDServo(GroupController):
         hold = self.hold[k]
         memory[TIMING_SLOT] = np.where(hold, 0.0, memory[TIMING_SLOT])
         steer_rad, force_n = self.steer_rad(k, s, memory), self.drive_force_n(k, s, memory)
-        return self.actuation.command(steer_rad, force_n, hold, s.speed, memory)
+        return self.actuation.command(steer_rad, force_n, hold, s.speed, memory, self.governor_share[k])

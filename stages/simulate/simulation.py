@@ -245,7 +245,7 @@ def _optimised(world: World, vehicles: Sequence[SceneVehicle], inputs: list[Traj
                                      segment(followed, cfg.segmentation))  # fmt: skip
         lead = rollout(alone, alone.start_state([float(drive.speed[0])]), [controller_for(alone)], float(followed.t_s[0]) - alone.dt_s, "hold")
         reports.extend(optimiser.run(lead.state))
-        references.append(build_reference(optimiser.target(), v.preset.wheelbase_m, world.dt_s))
+        references.append(optimiser.target())
     optimised = copy.copy(world)
     optimised.vehicles = tuple(replace(wv, reference=r) for wv, r in zip(world.vehicles, references))
     counts = {kind: sum(r.library == kind for r in reports) for kind in ("servo", "hit", "miss")}

@@ -75,4 +75,4 @@ class Stanley(GroupController):
 
     def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
         """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""
-        return self.actuation.command(self.steer_rad(k, s), self.drive_force_n(k, s), self.hold[k], s.speed, memory)
+        return self.actuation.command(self.steer_rad(k, s), self.drive_force_n(k, s), self.hold[k], s.speed, memory, self.governor_share[k])
