@@ -27,6 +27,19 @@ def test_servo_follows_the_ego_ground_truth_up_to_first_contact(clip):
     assert out.max_penetration_m <= 0.002
 
 
+@pytest.mark.parametrize("clip", CLIPS, ids=lambda p: p.name)
+def test_with_the_optimiser_on_the_true_drive_is_followed_as_closely_and_every_segment_meets_its_thresholds(clip):
+    """The optimiser leaves a drive a car can make to the servo: every segment meets delta_S in
+    one rollout, and the RMS error stays at the servo's millimetres."""
+    from stages.simulate.optimise import OptimiseConfig
+    from stages.simulate.simulation import SceneVehicle, simulate_scene
+
+    traj = vehicle_truth(clip, until_first_contact=True)
+    out = simulate_scene([SceneVehicle("ego", PRESETS["sedan"], traj)], optimise=OptimiseConfig(library=False))
+    assert out.segments and all(r.curve_similarity >= 0.9 and r.library == "servo" for r in out.segments)
+    assert out.vehicles[0].errors.rms_m <= 0.005
+
+
 def _true_scene(clip: Path):
     """Every vehicle of the clip's scene on its true trajectory, simulated through the crash."""
     import yaml

@@ -53,13 +53,15 @@ def bench_case(case, preset, library: Path) -> dict:
         "below_curve_similarity": sum(r.limit is not None for r in cold.segments),
         "limits": " ".join(sorted({r.limit for r in cold.segments if r.limit})) or "-",
         "rollouts_per_searched_segment": float(np.mean([r.rollouts for r in searched])) if searched else 0.0,
+        "cold_hits": sum(r.library == "hit" for r in cold.segments),
         "cold_s": cold_s, "warm_s": warm_s, "cold_over_warm": cold_s / warm_s,
         "warm_hit_rate": sum(r.library == "hit" for r in served) / len(served) if served else None,
     }  # fmt: skip
 
 
 def bench_stress() -> dict[str, dict]:
-    """Every stress case on one fresh library (a case may also hit entries an earlier one made)."""
+    """Every stress case on one fresh library, in turn: a case's cold run may hit entries an
+    earlier case made (``cold_hits``), its warm run meets its own."""
     stress = stress_set()
     with tempfile.TemporaryDirectory(prefix="reenact-library-") as tmp:
         return {case.name: bench_case(case, stress.case_preset(case), Path(tmp) / "library.sqlite") for case in stress.stress_cases()}
