@@ -50,26 +50,26 @@ from stages.simulate.feasibility import find_infeasible
 from stages.simulate.library import LibraryEntry, PathLibrary, shape_of
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference, build_reference
-from stages.simulate.rollout import Controller, Drive, rollout
+from stages.simulate.rollout import Controller, rollout
 from stages.simulate.segment import Segment, SegmentationConfig, segment
 from stages.simulate.similarity import SegmentErrors, curve_similarity, segment_errors, transition_similarity
 from stages.simulate.world import World
 from stages.trajectory import Trajectory, from_positions
 
-Fraction = Annotated[float, Field(gt=0, le=1)]
+Threshold = Annotated[float, Field(gt=0, le=1)]
 PARAMETERS = ("lateral_mid_m", "lateral_end_m", "along_end_m", "governor_slack_end")
-P = len(PARAMETERS)
 """A segment's free parameters, in the order of the search vector."""
+P = len(PARAMETERS)
 HIT_TOLERANCE = 0.01
 """A library candidate that reaches its stored similarities within this reproduces them."""
 OPTIMISER_VERSION = 2
 """Part of every library key: entries stored under another parameterisation do not match."""
-INITIAL_STEP_M = (0.3, 0.3, 0.5, 0.3)
-"""The search's first simplex for an error of INITIAL_ERROR_M; scaled up with the segment's
-error (at most MAX_STEP_SCALE times)."""
+INITIAL_STEPS = (0.3, 0.3, 0.5, 0.3)
+"""The search's first simplex (m, m, m, share) for an error of INITIAL_ERROR_M; scaled up with the
+segment's error (at most MAX_STEP_SCALE times)."""
 INITIAL_ERROR_M = 0.3
 MAX_STEP_SCALE = 10.0
-BOUNDS_M = ((-3.5, 3.5), (-3.5, 3.5), (-15.0, 15.0), (0.0, 3.0))
+BOUNDS = ((-3.5, 3.5), (-3.5, 3.5), (-15.0, 15.0), (0.0, 3.0))
 """How far a target knot may move: a lane's width sideways, and along the path what a car at
 speed covers in about half a second; the governor up to four times the usable grip (a car that
 keeps its speed through a curve it cannot make, rather than fall behind)."""
@@ -80,12 +80,12 @@ class OptimiseConfig:
     """The trajectory optimisation of paper section 4.2 and its path library (4.3)."""
 
     enabled: bool = True
-    curve_similarity: Fraction = 0.9
+    curve_similarity: Threshold = 0.9
     """delta_S: a segment is done when its curve similarity reaches this (0.9: 0.105 m RMS)."""
-    transition_similarity: Fraction = 0.9
+    transition_similarity: Threshold = 0.9
     """delta_T: ... and its end state's similarity to the input there (0.9: 0.1 m, 3 deg or 5 %)."""
     look_back: NonNegativeInt = 1
-    """Segments re-optimised with one whose transition fails (fig. 8's multi-stage)."""
+    """Searched segments searched again with a later one still short of its thresholds (fig. 8)."""
     rollouts_per_segment: PositiveInt = 80
     """The search's budget per segment (and per window of the multi-stage search)."""
     library: bool = True
@@ -93,7 +93,7 @@ class OptimiseConfig:
     library_path: str | None = None
     """The library's SQLite file (default: $REENACT_LIBRARY, else the user's cache folder). Its
     path and revision are part of the stage's fingerprint (not its bytes: a use is no change)."""
-    library_similarity: Fraction = 0.9
+    library_similarity: Threshold = 0.9
     """delta_L1..3 of eq. 3: start speed, length and start slope ratios a candidate must reach."""
     library_candidates: PositiveInt = 3
     """Candidates tried (best shape first) before a search."""
@@ -185,7 +185,8 @@ def smoothstep_blend(arc_m: np.ndarray, knot_arc_m: np.ndarray, values: np.ndarr
     return np.where(arc_m < knot_arc_m[0], 0.0, blend)
 
 
-def arc_length_m(path: Trajectory) -> np.ndarray:
+def path_arc_m(path: Trajectory) -> np.ndarray:
+    """Distance along the path's positions (what the target slides along)."""
     return np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(path.x), np.diff(path.y)))])
 
 
@@ -218,7 +219,6 @@ def target_reference(path: Trajectory, arc_m: np.ndarray, knots: Knots, wheelbas
 class _Best:
     cost: float
     params: np.ndarray
-    drive: Drive
     state: np.ndarray
 
 
@@ -244,7 +244,7 @@ class VehicleOptimiser:
     rollouts: int = 0
 
     def __post_init__(self):
-        self.arc_m = arc_length_m(self.path)
+        self.arc_m = path_arc_m(self.path)
         self.t_bounds = np.array([self.traj.t_s[s.start] for s in self.segments] + [self.traj.t_s[self.segments[-1].stop]])
         bounds_arc = np.interp(self.t_bounds, self.path.t_s, self.arc_m)
         mids = (bounds_arc[:-1] + bounds_arc[1:]) / 2
@@ -259,7 +259,7 @@ class VehicleOptimiser:
         world.vehicles = (replace(v, reference=target_reference(self.path, self.arc_m, knots, v.preset.wheelbase_m, self.world.dt_s)),)
         return world
 
-    def _evaluate(self, first: int, last: int, state: np.ndarray, knots: Knots) -> tuple[float, Drive, np.ndarray, list]:
+    def _evaluate(self, first: int, last: int, state: np.ndarray, knots: Knots) -> tuple[float, np.ndarray, list]:
         """Segments ``first..last`` rolled out from ``state`` (at segment ``first``'s start)."""
         world = self._world_for(knots)
         run = rollout(world, state, [self.make_controller(world)], float(self.t_bounds[last + 1]), "hold")
@@ -275,7 +275,7 @@ class VehicleOptimiser:
             cost += -np.log(max(scores[-1][1], 1e-300))
         if run.diverged or not np.isfinite(cost):
             cost = np.inf
-        return cost, drive, run.state, scores
+        return cost, run.state, scores
 
     def _input(self, i: int) -> Trajectory:
         seg = self.segments[i]
@@ -297,9 +297,9 @@ class VehicleOptimiser:
             knots = copy.deepcopy(self.knots)
             for j in range(n):
                 knots.set(first + j, x[P * j : P * (j + 1)])
-            cost, drive, end_state, scores = self._evaluate(first, last, state, knots)
+            cost, end_state, scores = self._evaluate(first, last, state, knots)
             if best[0] is None or cost < best[0].cost:
-                best[0], best[1] = _Best(cost, x.copy(), drive, end_state), scores
+                best[0], best[1] = _Best(cost, x.copy(), end_state), scores
             if self._meets(last, scores):
                 raise _Done
             return cost
@@ -309,9 +309,9 @@ class VehicleOptimiser:
             if objective(x0) < np.inf:
                 # the first simplex as large as the error it has to remove (an overshoot of metres needs metres)
                 worst_m = max(e.max_m for _, _, e in best[1])
-                steps = np.tile(INITIAL_STEP_M, n) * np.clip(worst_m / INITIAL_ERROR_M, 1.0, MAX_STEP_SCALE)
+                steps = np.tile(INITIAL_STEPS, n) * np.clip(worst_m / INITIAL_ERROR_M, 1.0, MAX_STEP_SCALE)
                 simplex = np.vstack([x0, x0 + np.diag(steps)])
-                minimize(objective, x0, method="Nelder-Mead", bounds=BOUNDS_M * n,
+                minimize(objective, x0, method="Nelder-Mead", bounds=BOUNDS * n,
                          options={"maxfev": budget - 1, "initial_simplex": simplex, "xatol": 0.01, "fatol": 1e-4})  # fmt: skip
         except _Done:
             pass
@@ -348,8 +348,8 @@ class VehicleOptimiser:
         """Segment ``i`` alone with ``params``, from its start state."""
         knots = copy.deepcopy(self.knots)
         knots.set(i, params)
-        cost, drive, end_state, scores = self._evaluate(i, i, self.states[i], knots)
-        return _Best(cost, params, drive, end_state), scores
+        cost, end_state, scores = self._evaluate(i, i, self.states[i], knots)
+        return _Best(cost, params, end_state), scores
 
     def run(self, state: np.ndarray) -> list[SegmentReport]:
         """Every segment in order from the world state ``state`` (at the first segment's start):
@@ -394,7 +394,7 @@ class VehicleOptimiser:
         """The start states of segments ``first+1..last`` under the current knots (a window's
         search rolled out only through its end)."""
         for j in range(first, last):
-            self.states[j + 1] = self._evaluate(j, j, self.states[j], self.knots)[2]
+            self.states[j + 1] = self._evaluate(j, j, self.states[j], self.knots)[1]
 
     def _report(self, i: int, rollouts: int, wall_s: float, source: str) -> SegmentReport:
         s, t, e = self.scores[i]
