@@ -376,11 +376,24 @@ class VehicleOptimiser:
                     self._replay(first, i)
                     searched.update(range(first, i + 1))
             rollouts[i], wall_s[i] = self.rollouts - before, time.perf_counter() - started
-        for i in sorted(searched) if self.library is not None else ():
-            seg, (s, t, _) = self._input(i), self.scores[i]
-            params = {**dict(zip(PARAMETERS, map(float, self.knots.relative(i)))), "transition_similarity": t}
-            self.library.add(self.vehicle_key, shape_of(seg.t_s, seg.x, seg.y, seg.speed), params, s)
+        if self.library is not None and searched:
+            seen = self._as_looked_up()
+            for i in sorted(searched):
+                seg, (s, t, _) = self._input(i), seen[i]
+                params = {**dict(zip(PARAMETERS, map(float, self.knots.relative(i)))), "transition_similarity": t}
+                self.library.add(self.vehicle_key, shape_of(seg.t_s, seg.x, seg.y, seg.speed), params, s)
         return [self._report(i, rollouts[i], wall_s[i], sources[i]) for i in range(n)]
+
+    def _as_looked_up(self) -> list:
+        """Each segment's scores as a later run that looks it up sees them: rolled out alone from
+        where the segments before it leave the car, no later segment's offsets set (the servo
+        looks a little past a segment's end, so a window's search scored it otherwise)."""
+        knots, state, seen = Knots.zeros(self.knots.arc_m), self.states[0], []
+        for i in range(len(self.segments)):
+            knots.set(i, self.knots.of(i))
+            _, state, scores = self._evaluate(i, i, state, knots)
+            seen.append(scores[0])
+        return seen
 
     def _accept(self, first: int, best: _Best, scores: list) -> None:
         """The search's best for segments ``first..`` into the knots, scores and end state."""
