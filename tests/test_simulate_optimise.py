@@ -71,7 +71,7 @@ def test_the_segment_errors_are_measured_at_the_inputs_own_times():
 # -- the optimiser ----------------------------------------------------------------------------------
 def test_where_the_servo_suffices_nothing_is_searched():
     out = simulate_scene([SceneVehicle("ego", vehicle_preset("sedan"), lane_change(30 / 3.6))], optimise=OptimiseConfig(library=False))
-    assert out.segments and all(r.library == "servo" and r.rollouts == 1 and r.limit is None for r in out.segments)
+    assert out.segments and all(r.library == "servo" and r.rollouts == 0 and r.limit is None for r in out.segments)  # judged on its own run
     assert all(r.curve_similarity >= 0.9 for r in out.segments)
 
 

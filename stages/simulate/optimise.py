@@ -1,7 +1,8 @@
 """Trajectory optimisation (paper section 4.2, figs. 7-8) and the path library search (4.3, eq. 3).
 
 The servo follows a *target* path; here the target is the input moved by offsets, so that the
-car, pushed off by what it cannot do (grip, braking), ends up nearer the input. Per segment
+car, pushed off by what it cannot do (grip, braking), ends up nearer the input. A vehicle whose
+every segment the servo's own run meets is left as it is (:func:`servo_reports`). Else per segment
 (:mod:`segment`), in order, each from the state where the previous one ended (``mj_setState``,
 never re-simulated from t = 0):
 
@@ -174,6 +175,53 @@ class Knots:
         return relative + self.start_of(i)
 
 
+def piece(traj: Trajectory, seg: Segment) -> Trajectory:
+    """The input's samples of one segment (its end sample shared with the next)."""
+    return traj.take(slice(seg.start, seg.stop + 1))
+
+
+def scored(drive: Trajectory, pieces: list[Trajectory]) -> list[tuple[float, float, SegmentErrors]]:
+    """(delta_S, delta_T, errors) of a simulated run against each input piece."""
+    errors = [segment_errors(drive, target) for target in pieces]
+    return [(curve_similarity(e), transition_similarity(e), e) for e in errors]
+
+
+def joins(i: int, n_segments: int, transition: float, cfg: OptimiseConfig) -> bool:
+    """Segment ``i``'s end meets delta_T (the input's last segment has no next one to join)."""
+    return i == n_segments - 1 or transition >= cfg.transition_similarity
+
+
+def meets(last: int, n_segments: int, scores: list, cfg: OptimiseConfig) -> bool:
+    """The segments ending with ``last`` meet delta_S, and ``last`` delta_T."""
+    return all(s >= cfg.curve_similarity for s, _, _ in scores) and joins(last, n_segments, scores[-1][1], cfg)
+
+
+def segment_report(vehicle: str, preset: VehiclePreset, traj: Trajectory, segments: list[Segment], i: int, score: tuple,
+                   cfg: OptimiseConfig, rollouts: int, wall_s: float, library: str, parameters: np.ndarray) -> SegmentReport:
+    """Segment ``i``'s entry of ``segments.json``; one below delta_S names the limit its input exceeds."""
+    s, t, e = score
+    seg, limit = segments[i], None
+    if s < cfg.curve_similarity:
+        issues = find_infeasible(piece(traj, seg), preset)
+        limit = issues[0].reason if issues else "budget"
+    return SegmentReport(
+        vehicle=vehicle, index=i, t_start_s=float(traj.t_s[seg.start]), t_end_s=float(traj.t_s[seg.stop]),
+        start_reason=seg.start_reason, end_reason=seg.end_reason, curve_similarity=s, transition_similarity=t, errors=e,
+        rollouts=rollouts, wall_s=wall_s, library=library, parameters=dict(zip(PARAMETERS, map(float, parameters))), limit=limit,
+    )  # fmt: skip
+
+
+def servo_reports(vehicle: str, preset: VehiclePreset, traj: Trajectory, segments: list[Segment], drive: Trajectory,
+                  cfg: OptimiseConfig) -> list[SegmentReport] | None:
+    """The segments judged on the servo's own run (the scene's, no rollout of their own): their
+    reports when every one meets its thresholds, else None (the vehicle is to be optimised)."""
+    scores = scored(drive, [piece(traj, seg) for seg in segments])
+    if not all(meets(i, len(segments), [score], cfg) for i, score in enumerate(scores)):
+        return None
+    return [segment_report(vehicle, preset, traj, segments, i, score, cfg, rollouts=0, wall_s=0.0, library="servo",
+                           parameters=np.zeros(P)) for i, score in enumerate(scores)]  # fmt: skip
+
+
 def smoothstep_blend(arc_m: np.ndarray, knot_arc_m: np.ndarray, values: np.ndarray) -> np.ndarray:
     """Values at ``arc_m`` blended between neighbouring knots by 3u^2 - 2u^3 (C1, flat at the
     knots, and local: a knot's value acts only between its neighbours); 0 before the first knot,
@@ -264,13 +312,8 @@ class VehicleOptimiser:
         world = self._world_for(knots)
         run = rollout(world, state, [self.make_controller(world)], float(self.t_bounds[last + 1]), "hold")
         self.rollouts += 1
-        drive = run.drives[0]
-        scores, cost = [], 0.0
-        for i in range(first, last + 1):
-            e = segment_errors(drive, self._input(i))
-            s, t = curve_similarity(e), transition_similarity(e)
-            scores.append((s, t, e))
-            cost += -np.log(max(s, 1e-300))
+        scores = scored(run.drives[0], [self._input(i) for i in range(first, last + 1)])
+        cost = sum(-np.log(max(s, 1e-300)) for s, _, _ in scores)
         if last < len(self.segments) - 1:  # the input's last segment has no next one to join
             cost += -np.log(max(scores[-1][1], 1e-300))
         if run.diverged or not np.isfinite(cost):
@@ -278,15 +321,13 @@ class VehicleOptimiser:
         return cost, run.state, scores
 
     def _input(self, i: int) -> Trajectory:
-        seg = self.segments[i]
-        return self.traj.take(slice(seg.start, seg.stop + 1))
+        return piece(self.traj, self.segments[i])
 
     def _joins(self, i: int, transition: float) -> bool:
-        """Segment ``i``'s end meets delta_T (the input's last segment has no next one to join)."""
-        return i == len(self.segments) - 1 or transition >= self.cfg.transition_similarity
+        return joins(i, len(self.segments), transition, self.cfg)
 
     def _meets(self, last: int, scores: list) -> bool:
-        return all(s >= self.cfg.curve_similarity for s, _, _ in scores) and self._joins(last, scores[-1][1])
+        return meets(last, len(self.segments), scores, self.cfg)
 
     def _search(self, first: int, last: int, state: np.ndarray, x0: np.ndarray) -> tuple[_Best, list]:
         """Nelder-Mead over the parameters of segments ``first..last`` from ``x0``."""
@@ -410,17 +451,9 @@ class VehicleOptimiser:
             self.states[j + 1] = self._evaluate(j, j, self.states[j], self.knots)[1]
 
     def _report(self, i: int, rollouts: int, wall_s: float, source: str) -> SegmentReport:
-        s, t, e = self.scores[i]
-        seg = self.segments[i]
-        limit = None
-        if s < self.cfg.curve_similarity:
-            issues = find_infeasible(self._input(i), self.world.vehicles[0].preset)
-            limit = issues[0].reason if issues else "budget"
-        return SegmentReport(
-            vehicle=self.world.vehicles[0].name, index=i, t_start_s=float(self.t_bounds[i]), t_end_s=float(self.t_bounds[i + 1]),
-            start_reason=seg.start_reason, end_reason=seg.end_reason, curve_similarity=s, transition_similarity=t, errors=e,
-            rollouts=rollouts, wall_s=wall_s, library=source, parameters=dict(zip(PARAMETERS, map(float, self.knots.of(i)))), limit=limit,
-        )  # fmt: skip
+        v = self.world.vehicles[0]
+        return segment_report(v.name, v.preset, self.traj, self.segments, i, self.scores[i], self.cfg,
+                              rollouts=rollouts, wall_s=wall_s, library=source, parameters=self.knots.of(i))  # fmt: skip
 
     def target(self) -> Reference:
         """What the vehicle follows once optimised: the lead path moved by every segment's offsets."""

@@ -23,7 +23,7 @@ from stages.simulate.ground import Ground, on_ground, scene_ground
 from stages.simulate.leadin import LeadIn, with_lead_in
 from stages.simulate.library import PathLibrary, default_library_path
 from stages.simulate.metrics import TrackingErrors, errors_against
-from stages.simulate.optimise import OPTIMISER_VERSION, OptimiseConfig, SegmentReport, VehicleOptimiser, vehicle_key
+from stages.simulate.optimise import OPTIMISER_VERSION, OptimiseConfig, SegmentReport, VehicleOptimiser, servo_reports, vehicle_key
 from stages.simulate.segment import segment
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference, build_reference, denoised
@@ -192,9 +192,10 @@ def simulate_scene(
     if optimise is not None and optimise.enabled and controller == "pd_servo":
         settings = {"timestep_s": timestep_s, "control_rate_hz": control_rate_hz, "lookahead_s": lookahead_s,
                     "gains": gains, "brakes": brakes, "method": OPTIMISER_VERSION}  # fmt: skip
-        world, reports, library = _optimised(world, vehicles, inputs, paths, run.drives, optimise, settings,
-                                             lambda w: make_controller("pd_servo", w, range(len(w)), lookahead_s, gains))  # fmt: skip
-        if reports:
+        optimised, reports, library = _optimised(world, vehicles, inputs, paths, run.drives, optimise, settings,
+                                                 lambda w: make_controller("pd_servo", w, range(len(w)), lookahead_s, gains))  # fmt: skip
+        if optimised is not world:  # some target moved: the scene again on the targets
+            world = optimised
             controllers = [make_controller(controller, world, range(len(world)), lookahead_s, gains)]
             run = rollout(world, state, controllers, world.end_s, after_contact)
     wall_time_s = time.perf_counter() - started
@@ -227,8 +228,8 @@ def _judged(issues: list[FeasibilityIssue], reports: list[SegmentReport], cfg: O
 
 def _optimised(world: World, vehicles: Sequence[SceneVehicle], inputs: list[Trajectory], paths: list[Trajectory],
                drives: Sequence[Drive], cfg: OptimiseConfig, settings: dict, controller_for) -> tuple[World, list, dict | None]:
-    """The scene world with each vehicle's reference replaced by its optimised target, the
-    segment reports, and what the library did. Each vehicle is optimised alone, on the scene's
+    """The scene world with each vehicle's reference replaced by its optimised target (``world``
+    itself when the servo alone met every segment), the segment reports, and what the library did. Each vehicle is optimised alone, on the scene's
     ground, over its input before its release in the servo's run (after it, physics drives)."""
     library = PathLibrary(cfg.library_path or default_library_path()) if cfg.library else None
     revision = library.revision if library else None
@@ -239,15 +240,22 @@ def _optimised(world: World, vehicles: Sequence[SceneVehicle], inputs: list[Traj
         if len(followed.t_s) < 2:
             references.append(wv.reference)
             continue
+        segments = segment(followed, cfg.segmentation)
+        judged = servo_reports(v.name, v.preset, followed, segments, drive, cfg)
+        if judged is not None:  # the servo's own run met every segment: nothing to optimise
+            reports.extend(judged)
+            references.append(wv.reference)
+            continue
         alone = World([replace(wv, input_t0_s=-math.inf)], (), timestep_s=settings["timestep_s"],
                       control_rate_hz=settings["control_rate_hz"], brakes=settings["brakes"], ground=world.ground)  # fmt: skip
-        optimiser = VehicleOptimiser(alone, controller_for, path, followed, cfg, library, vehicle_key(v.preset, settings),
-                                     segment(followed, cfg.segmentation))  # fmt: skip
+        optimiser = VehicleOptimiser(alone, controller_for, path, followed, cfg, library, vehicle_key(v.preset, settings), segments)
         lead = rollout(alone, alone.start_state([float(drive.speed[0])]), [controller_for(alone)], float(followed.t_s[0]) - alone.dt_s, "hold")
         reports.extend(optimiser.run(lead.state))
-        references.append(optimiser.target())
-    optimised = copy.copy(world)
-    optimised.vehicles = tuple(replace(wv, reference=r) for wv, r in zip(world.vehicles, references))
+        references.append(optimiser.target() if optimiser.knots.values.any() else wv.reference)
+    optimised = world
+    if any(r is not wv.reference for r, wv in zip(references, world.vehicles)):
+        optimised = copy.copy(world)
+        optimised.vehicles = tuple(replace(wv, reference=r) for wv, r in zip(world.vehicles, references))
     counts = {kind: sum(r.library == kind for r in reports) for kind in ("servo", "hit", "miss")}
     used = {"path": str(library.path), "revision_before": revision, "revision_after": library.revision, **counts} if library else None
     return optimised, reports, used
