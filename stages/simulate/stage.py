@@ -292,9 +292,10 @@ def outside_state(cfg: SimulateConfig) -> dict:
     return {"path_library": {"path": str(path.resolve()), "revision": PathLibrary(path).revision if path.exists() else 0}}
 
 
-def segments_summary(reports: list[SegmentReport], cfg: OptimiseConfig) -> dict | None:
-    """``stats.json``'s account of the segments: how many, how many below delta_S, how served."""
-    if not cfg.enabled:
+def segments_summary(reports: list[SegmentReport], cfg: SimulateConfig) -> dict | None:
+    """``stats.json``'s account of the segments: how many, how many below delta_S, how served
+    (None when nothing was optimised: optimisation off, or the Stanley baseline)."""
+    if not cfg.optimise.enabled or cfg.controller != "pd_servo":
         return None
     below = [r for r in reports if r.limit is not None]
     return {
@@ -352,6 +353,6 @@ def run(run: Run, cfg: SimulateConfig) -> SimulateResult:
         real_time_factor=out.real_time_factor, wall_time_s=out.wall_time_s,
         rms_error_before_contact_m=_rms(out.errors_before_contact), rms_error_after_contact_m=_rms(out.errors_after_contact),
         contact_t_s=out.release_t_s, vehicles={name: vehicle_figures(o) for name, o in outputs.items()},
-        followed_over_limit=[asdict(i) for i in out.followed_over_limit], segments=segments_summary(scene.segments, cfg.optimise),
+        followed_over_limit=[asdict(i) for i in out.followed_over_limit], segments=segments_summary(scene.segments, cfg),
         path_library=scene.library,
     )  # fmt: skip
