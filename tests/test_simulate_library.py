@@ -17,16 +17,8 @@ import pytest
 
 from conftest import assert_clean_failure
 from stages.errors import InputError
-from stages.simulate.library import (
-    SHAPE_POINTS,
-    STRAIGHT_BAND_RAD,
-    PathLibrary,
-    SegmentShape,
-    default_library_path,
-    passes_eq3,
-    shape_distance_m,
-    shape_of,
-)
+from stages.simulate.library import PathLibrary, default_library_path
+from stages.simulate.segment_shape import SHAPE_POINTS, STRAIGHT_BAND_RAD, SegmentShape, passes_eq3, shape_distance_m, shape_of
 
 KEY = "sedan|flat"
 

@@ -12,7 +12,8 @@ import pytest
 from sample_videos.stress import case_preset, hairpin, lane_change, stress_cases
 from stages.simulate import similarity
 from stages.simulate.library import PathLibrary
-from stages.simulate.optimise import Knots, OptimiseConfig, smoothstep_blend, target_path
+from stages.simulate.optimise import OptimiseConfig
+from stages.simulate.target import Knots, smoothstep_blend, target_path
 from stages.simulate.presets import vehicle_preset
 from stages.simulate.simulation import SceneVehicle, simulate_scene
 from stages.trajectory import from_positions
