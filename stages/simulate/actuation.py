@@ -111,7 +111,9 @@ class Actuation:
         further only scrubs the front tyres (and a pursuit that does so at speed slides the car)."""
         return np.arctan(self.wheelbase_m * self.full_grip_m_s2 / np.maximum(np.abs(speed_m_s), 1.0) ** 2)
 
-    def grip_limited_force_n(self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, share: np.ndarray | float = 1.0) -> np.ndarray:
+    def grip_limited_force_n(
+        self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, share: np.ndarray | float = 1.0
+    ) -> np.ndarray:
         """``force_n``, or a braking force where a car is too fast for the curve it steers (its
         usable grip times ``share``: above 1 the governor lets the car run wide instead)."""
         grip_m_s2 = self.grip_m_s2 * share

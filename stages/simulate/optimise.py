@@ -7,8 +7,9 @@ every segment the servo's own run meets is left as it is (:func:`servo_reports`)
 never re-simulated from t = 0):
 
 1. the servo alone (no offsets of its own: the target returns to the input from where the
-   previous segment's offsets left it): a segment it drives within delta_S (and delta_T at its end) is done in one rollout, and nothing of the
-   library can change it (an input a car can drive is followed as closely as the servo can);
+   previous segment's offsets left it): a segment it drives within delta_S (and delta_T at its
+   end) is done in one rollout, and nothing of the library can change it (an input a car can
+   drive is followed as closely as the servo can);
 2. else the path library (eq. 3): the candidates whose start speed, length and start slope pass
    delta_L are rolled out with their parameters, nearest shape first; the first that meets both
    thresholds, or reproduces the best effort it was stored with (a segment beyond the car), is a
@@ -215,7 +216,8 @@ class VehicleOptimiser:
         """A shallow copy of the world whose vehicle follows the target path of ``knots``."""
         v = self.world.vehicles[0]
         world = copy.copy(self.world)
-        world.vehicles = (replace(v, reference=target_reference(self.path, self.arc_m, knots, v.preset.wheelbase_m, self.world.dt_s)),)
+        reference = target_reference(self.path, self.arc_m, knots, v.preset.wheelbase_m, self.world.dt_s)
+        world.vehicles = (replace(v, reference=reference),)
         return world
 
     def _evaluate(self, first: int, last: int, state: np.ndarray, knots: Knots) -> tuple[float, np.ndarray, list]:

@@ -23,7 +23,9 @@ from stages.simulate.ground import Ground, on_ground, scene_ground
 from stages.simulate.leadin import LeadIn, with_lead_in
 from stages.simulate.library import PathLibrary, default_library_path
 from stages.simulate.metrics import TrackingErrors, errors_against
-from stages.simulate.optimise import OPTIMISER_VERSION, OptimiseConfig, SegmentReport, VehicleOptimiser, servo_reports, vehicle_key
+from stages.simulate.optimise import (
+    OPTIMISER_VERSION, OptimiseConfig, SegmentReport, VehicleOptimiser, servo_reports, vehicle_key,
+)  # fmt: skip
 from stages.simulate.segment import segment
 from stages.simulate.presets import VehiclePreset
 from stages.simulate.reference import Reference, build_reference, denoised
@@ -201,7 +203,8 @@ def simulate_scene(
     wall_time_s = time.perf_counter() - started
     outputs = []
     for v, traj, drive in zip(vehicles, inputs, run.drives):
-        infeasible, followed = _judged(find_infeasible(before_release(drive, v.traj), v.preset), [r for r in reports if r.vehicle == v.name], optimise)
+        own = [r for r in reports if r.vehicle == v.name]
+        infeasible, followed = _judged(find_infeasible(before_release(drive, v.traj), v.preset), own, optimise)
         input_start = world.step_at(float(traj.t_s[0]))  # after the lead-in's samples
         lateral = np.abs(drive.speed[input_start:] * drive.yaw_rate_rad_s[input_start:])
         before, after = _errors_split(drive, v.traj)
@@ -229,8 +232,9 @@ def _judged(issues: list[FeasibilityIssue], reports: list[SegmentReport], cfg: O
 def _optimised(world: World, vehicles: Sequence[SceneVehicle], inputs: list[Trajectory], paths: list[Trajectory],
                drives: Sequence[Drive], cfg: OptimiseConfig, settings: dict, controller_for) -> tuple[World, list, dict | None]:
     """The scene world with each vehicle's reference replaced by its optimised target (``world``
-    itself when the servo alone met every segment), the segment reports, and what the library did. Each vehicle is optimised alone, on the scene's
-    ground, over its input before its release in the servo's run (after it, physics drives)."""
+    itself when the servo alone met every segment), the segment reports, and what the library
+    did. Each vehicle is optimised alone, on the scene's ground, over its input before its
+    release in the servo's run (after it, physics drives)."""
     library = PathLibrary(cfg.library_path or default_library_path()) if cfg.library else None
     revision = library.revision if library else None
     references, reports = [], []
