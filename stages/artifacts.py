@@ -125,7 +125,7 @@ def read_table(path: Path) -> Table:
 
 
 @contextmanager
-def _damaged_artifact(path: Path, remedy: str = "re-run the stage that wrote it") -> Iterator[None]:
+def damaged_artifact(path: Path, remedy: str = "re-run the stage that wrote it") -> Iterator[None]:
     """An artifact that does not parse (edited by hand, damaged on disk) as an input error."""
     from stages.errors import InputError
 
@@ -211,7 +211,7 @@ class Run:
 
     def read_table(self, stage: str, name: str) -> Table:
         path = self.require(stage, name)
-        with _damaged_artifact(path):
+        with damaged_artifact(path):
             return read_table(path)
 
     def write_json(self, stage: str, name: str, obj: Any) -> Path:
@@ -219,7 +219,7 @@ class Run:
 
     def read_json(self, stage: str, name: str) -> Any:
         path = self.require(stage, name)
-        with _damaged_artifact(path):
+        with damaged_artifact(path):
             return read_json(path)
 
     def write_npz(self, stage: str, name: str, **arrays: np.ndarray) -> Path:
@@ -231,7 +231,7 @@ class Run:
 
     def read_npz(self, stage: str, name: str) -> dict[str, np.ndarray]:
         path = self.require(stage, name)
-        with _damaged_artifact(path), np.load(path) as data:
+        with damaged_artifact(path), np.load(path) as data:
             return {k: data[k] for k in data.files}
 
     def require(self, stage: str, name: str) -> Path:
@@ -252,7 +252,7 @@ class Run:
         path = self.root / self.SCENE
         if not path.exists():
             raise InputError(path, "missing; start the run with 'reenact run CLIP_OR_SCENE'")
-        with _damaged_artifact(path, "start the run again with 'reenact run CLIP_OR_SCENE'"):
+        with damaged_artifact(path, "start the run again with 'reenact run CLIP_OR_SCENE'"):
             return load_scene_json(path)
 
 
@@ -303,7 +303,7 @@ def write_camera(run: Run, record: Mapping[str, Any]) -> None:
 
 def read_camera(run: Run) -> CameraRecord:
     data = run.read_json("ingest", "camera.json")
-    with _damaged_artifact(run.path("ingest", "camera.json")):
+    with damaged_artifact(run.path("ingest", "camera.json")):
         antenna = data.get("gps_antenna_m")
         known = {f: data[f] for f in ("model", "width", "height", "fx", "fy", "cx", "cy", "hood_mask_rows") if f in data}
         return CameraRecord(
@@ -355,32 +355,6 @@ class KeyframePoses(Columns):
     @classmethod
     def concatenate(cls, parts: Sequence["KeyframePoses"]) -> "KeyframePoses":
         return cls(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in fields(cls)))
-
-
-@dataclass(frozen=True)
-class SfmPoints(Columns):
-    """The 3-D points of ``sfm/model/<id>/`` in model units, with their colours and how many
-    images see each."""
-
-    xyz: np.ndarray
-    rgb: np.ndarray
-    track_length: np.ndarray
-
-
-def read_sfm_points(run: Run, model_id: int) -> SfmPoints:
-    """The points of one SfM model (none when its folder is absent)."""
-    folder = run.path("sfm", f"model/{model_id}")
-    if not folder.is_dir():
-        return SfmPoints(np.zeros((0, 3)), np.zeros((0, 3), np.uint8), np.zeros(0, int))
-    import pycolmap
-
-    with _damaged_artifact(folder):
-        points = list(pycolmap.Reconstruction(str(folder)).points3D.values())
-    return SfmPoints(
-        np.array([p.xyz for p in points]).reshape(-1, 3),
-        np.array([p.color for p in points], np.uint8).reshape(-1, 3),
-        np.array([p.track.length() for p in points], int),
-    )
 
 
 POSE_COLUMNS = ("frame", "t_s", "model", "qw", "qx", "qy", "qz", "tx", "ty", "tz")

@@ -165,7 +165,7 @@ def test_an_output_edited_by_hand_is_made_again_not_served(finished_run, cli):
     assert "fuse: unchanged, skipped" in result.err  # made from an ingest output equal to the new one
 
 
-def test_a_damaged_artifact_read_by_a_stage_is_named(finished_run, cli):
+def test_adamaged_artifact_read_by_a_stage_is_named(finished_run, cli):
     clip, out = finished_run
     (out / "ingest" / "origin.json").write_text("{not json")
     from stages.errors import InputError

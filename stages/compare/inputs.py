@@ -10,9 +10,10 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from stages import geometry
-from stages.artifacts import (CameraRecord, KeyframePoses, Run, SfmPoints, Table, read_camera, read_frame_times, read_gps_table,
-                              read_keyframe_poses, read_sfm_points)
+from stages.artifacts import (CameraRecord, KeyframePoses, Run, Table, read_camera, read_frame_times, read_gps_table,
+                              read_keyframe_poses)
 from stages.geodesy import EnuFrame
+from stages.sfm_points import SfmPoints, read_sfm_points
 from stages.simulate.bumpers import PART_NAMES
 from stages.simulate.presets import VehiclePreset, vehicle_preset
 from stages.trajectory import Trajectory, read_trajectory

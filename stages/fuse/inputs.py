@@ -7,9 +7,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from stages import geometry
-from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses, read_sfm_points
+from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses
 from stages.columns import Columns
 from stages.errors import InputError
+from stages.sfm_points import read_sfm_points
 
 
 @dataclass(frozen=True)
