@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import Callable
 
 from pipeline.config import SCENE_FILE, stage_config_from
-from pipeline.manifest import now_utc, package_versions
-from pipeline.registry import BY_NAME
+from pipeline.manifest import Manifest, now_utc, package_versions
+from pipeline.registry import BY_NAME, STAGES
 from pipeline.runner import prepare_run, run_stage
 from stages.artifacts import Run, atomic_path, read_frame_times, read_keyframe_poses, write_json
 from stages.errors import InputError
@@ -125,6 +125,27 @@ def bench_compare(clip: Path, run: Run) -> dict:
     }
 
 
+RUN_VARIANTS = {"klt": {}, "sift": {"sfm": {"matcher": "sift"}}}
+"""The whole run as ``reenact run`` makes it, and with COLMAP's SIFT path on the same keyframes."""
+
+
+def bench_run(clip: Path, run: Run) -> dict:
+    """Every stage's wall time in a fresh run folder, and the whole run over the clip's duration."""
+    figures = {}
+    for variant, fields in RUN_VARIANTS.items():
+        with tempfile.TemporaryDirectory(prefix="reenact-bench-run-") as tmp:
+            start = time.perf_counter()
+            fresh = prepare_run(clip, Path(tmp) / clip.name, quiet=True)
+            walls, resolved = {}, Manifest(fresh).data["config"]  # the scene's settings, as `reenact run` reads them
+            for spec in STAGES:
+                config = stage_config_from(spec.name, resolved[spec.name] | fields.get(spec.name, {}), fresh.root / Run.MANIFEST)
+                _, walls[f"{spec.name}_s"] = timed(run_stage, fresh, spec, config, True, lambda line: None)
+            run_s = time.perf_counter() - start
+            frame_t_s = read_frame_times(fresh)
+        figures[variant] = {**walls, "run_s": run_s, "run_over_clip": run_s / float(frame_t_s[-1] - frame_t_s[0])}
+    return flatten(figures)
+
+
 def flatten(figures: dict, prefix: str = "") -> dict:
     """Nested figures as one level of ``a.b`` keys."""
     out = {}
@@ -144,6 +165,7 @@ SECTIONS: dict[str, Callable[[Path, Run], dict]] = {
     "simulate": bench_simulate,
     "crash": bench_crash,
     "compare": bench_compare,
+    "run": bench_run,
 }
 
 

@@ -24,7 +24,7 @@ from scipy.spatial import cKDTree
 from stages.artifacts import Run, read_camera, read_frame_times
 from stages.config import Fraction, stage_config
 from stages.errors import InputError
-from stages.video import iter_frames
+from stages.video import iter_frames, prefetched
 
 STAGE = "track"
 
@@ -69,7 +69,8 @@ class TrackResult:
     fb_rejected_fraction: float
     """Fraction of forward-tracked features dropped by the forward-backward check."""
     klt_frames_per_s: float
-    """Tracking alone (LK both ways, checks, re-seeding), without video decoding."""
+    """The tracking loop alone (LK both ways, checks, re-seeding), without the decoding and the
+    corner detection that run ahead of it in a thread."""
     stage_frames_per_s: float
     hood_mask_rows: int
     """Rows masked at the bottom: from the camera file or detected, whichever is larger."""
@@ -96,13 +97,22 @@ class KltTracker:
         self.tracked = 0
         self.rejected_fb = 0
 
-    def step(self, gray: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
-        """Advance to ``gray``: (track ids, positions, median flow of the surviving tracks)."""
+    def detect(self, gray: np.ndarray) -> np.ndarray:
+        """Shi-Tomasi corners of a frame outside the hood, strongest first: a function of the frame
+        alone, so that it can run ahead of the tracking (``video.prefetched``)."""
+        found = cv2.goodFeaturesToTrack(
+            gray, self.cfg.max_features * 2, self.cfg.quality_level, self.cfg.min_distance_px, mask=self.detect_mask
+        )
+        return np.zeros((0, 2), np.float32) if found is None else found.reshape(-1, 2)
+
+    def step(self, gray: np.ndarray, corners: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+        """Advance to ``gray`` (``corners``: its ``detect``, if made already): (track ids,
+        positions, median flow of the surviving tracks)."""
         flow_px = np.nan
         if self.previous is not None and len(self.points):
             flow_px = self._track(self.previous, gray)
         if len(self.points) < self.cfg.reseed_below * self.cfg.max_features:
-            self._reseed(gray)
+            self._reseed(self.detect(gray) if corners is None else corners)
         self.previous = gray
         return self.ids, self.points, flow_px
 
@@ -141,7 +151,7 @@ class KltTracker:
         blend = 1.0 / self.cfg.survival_memory_frames
         self.survival[seen] += blend * (survived[seen] / started[seen] - self.survival[seen])
 
-    def _reseed(self, gray: np.ndarray) -> None:
+    def _reseed(self, candidates: np.ndarray) -> None:
         """Add the best new corners away from existing tracks: first each grid cell up to its
         share, then, for cells with too little texture to fill theirs, the rest (corners in the
         cells with the best survival first).
@@ -149,12 +159,8 @@ class KltTracker:
         A cell's share is scaled by its tracks' survival rate: where tracks die within a frame or
         two (near road at speed, whose patches deform faster than LK can follow) new corners
         would only be counted once and lost, so the budget goes where tracks live long."""
-        found = cv2.goodFeaturesToTrack(
-            gray, self.cfg.max_features * 2, self.cfg.quality_level, self.cfg.min_distance_px, mask=self.detect_mask
-        )
-        if found is None:
+        if not len(candidates):
             return
-        candidates = found.reshape(-1, 2)  # strongest first
         if len(self.points):
             distance, _ = cKDTree(self.points).query(candidates, distance_upper_bound=self.cfg.min_distance_px)
             candidates = candidates[~np.isfinite(distance)]
@@ -216,16 +222,19 @@ def run(run: Run, cfg: TrackConfig) -> TrackResult:
     ids, frames, xs, ys, flow, counts = [], [], [], [], [], []
     start = time.perf_counter()
     klt_s = 0.0
-    for k, gray in enumerate(run.progress(iter_frames(scene.video, gray=True), len(frames_t), "track")):
-        t0 = time.perf_counter()
-        track_ids, points, flow_px = tracker.step(gray)
-        klt_s += time.perf_counter() - t0
-        ids.append(track_ids.copy())
-        frames.append(np.full(len(track_ids), k, np.int32))
-        xs.append(points[:, 0].copy())
-        ys.append(points[:, 1].copy())
-        flow.append(flow_px)
-        counts.append(len(track_ids))
+    # Decoding and corner detection run a few frames ahead on the second core (the same corners
+    # as detecting in the loop; on curvy_road, which re-seeds every frame, 88 -> N frames/s).
+    with prefetched(iter_frames(scene.video, gray=True), tracker.detect) as decoded:
+        for k, (gray, corners) in enumerate(run.progress(decoded, len(frames_t), "track")):
+            t0 = time.perf_counter()
+            track_ids, points, flow_px = tracker.step(gray, corners)
+            klt_s += time.perf_counter() - t0
+            ids.append(track_ids.copy())
+            frames.append(np.full(len(track_ids), k, np.int32))
+            xs.append(points[:, 0].copy())
+            ys.append(points[:, 1].copy())
+            flow.append(flow_px)
+            counts.append(len(track_ids))
     stage_s = time.perf_counter() - start
     n = len(counts)
     counts = np.asarray(counts)

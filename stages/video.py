@@ -1,14 +1,20 @@
 """Video containers through OpenCV: the frame table (index, container timestamp) and frames."""
 from __future__ import annotations
 
+import queue
+import threading
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Iterator
+from typing import Callable, Iterable, Iterator, TypeVar
 
 import cv2
 import numpy as np
 
 from stages.errors import InputError
+
+T = TypeVar("T")
+R = TypeVar("R")
 
 
 @dataclass(frozen=True)
@@ -69,3 +75,49 @@ def iter_frames(path: Path, gray: bool = False) -> Iterator[np.ndarray]:
             yield cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if gray else frame
     finally:
         capture.release()
+
+
+@contextmanager
+def prefetched(items: Iterable[T], prepare: Callable[[T], R], depth: int = 4) -> Iterator[Iterator[tuple[T, R]]]:
+    """``with prefetched(items, prepare) as pairs``: ``(item, prepare(item))`` in order, made up
+    to ``depth`` items ahead in a background thread.
+
+    OpenCV releases the GIL, so decoding and per-frame work that needs nothing from the consumer
+    (corner detection) run on the second core beside it; the results are those of a plain loop.
+    An error in the thread is raised in the loop; leaving the block, by an error too, stops the
+    thread before the interpreter can end under it."""
+    ready: queue.Queue = queue.Queue(maxsize=depth)
+    stop = threading.Event()
+    done = object()
+
+    def put(entry) -> bool:
+        while not stop.is_set():
+            try:
+                ready.put(entry, timeout=0.1)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for item in items:
+                if not put((item, prepare(item))):
+                    return
+            put(done)
+        except BaseException as error:  # handed to the consumer, raised there
+            put(error)
+
+    def consume() -> Iterator[tuple[T, R]]:
+        while (entry := ready.get()) is not done:
+            if isinstance(entry, BaseException):
+                raise entry
+            yield entry
+
+    worker = threading.Thread(target=produce, name="prefetch", daemon=True)
+    worker.start()
+    try:
+        yield consume()
+    finally:
+        stop.set()
+        worker.join()

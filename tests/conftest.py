@@ -32,6 +32,15 @@ def sample_clip_dirs() -> list[Path]:
     return sorted(p.parent for p in SAMPLE_VIDEOS.glob("*/scene.yaml"))
 
 
+def pytest_collection_modifyitems(items):
+    """Every test of one sample clip's run goes to the same xdist worker (``--dist loadgroup``),
+    so each clip's pipeline runs once, the three side by side on the workers."""
+    for item in items:
+        clip = getattr(item, "callspec", None) and item.callspec.params.get("pipeline_run")
+        if clip is not None:
+            item.add_marker(pytest.mark.xdist_group(name=clip.name))
+
+
 @pytest.fixture(scope="session", params=sample_clip_dirs(), ids=lambda c: c.name)
 def pipeline_run(request, tmp_path_factory):
     """One run of the whole pipeline per sample clip, shared by every test that reads it."""

@@ -80,8 +80,18 @@ def test_candidate_initial_pairs_start_the_drive_and_the_best_supported_model_is
     result = run_sfm(run, init_pair_candidates=3)
     assert not COLMAP_LINE.search(capfd.readouterr().err)  # nor from the worker processes
     pairs = sfm.early_init_pairs(tmp_path / "sfm" / "database.db", sfm.SfmConfig(init_pair_candidates=3))
-    assert [i for i, _ in pairs] == [1, 2] and all(j > i + 1 for i, j in pairs)
+    assert [i for i, _ in pairs] == [1, 2, 3] and all(j > i + 1 for i, j in pairs)
     assert sfm.model_support({}) == (0, 0)
     assert result.registered_fraction == 1.0
     error = errors(run, truth)
     assert error.centre_rms_fraction_of_path < 0.005 and error.rotation_rms_deg < 0.5
+
+
+def test_two_runs_give_byte_identical_poses(tmp_path):
+    """Each mapping is single-threaded and seeded, the candidates side by side in worker processes."""
+    poses = []
+    for attempt in ("first", "second"):
+        run, _ = make_sfm_run(tmp_path / attempt)
+        assert run_sfm(run, init_pair_candidates=2).registered_fraction == 1.0
+        poses.append((tmp_path / attempt / "sfm" / "poses.csv").read_bytes())
+    assert poses[0] == poses[1]

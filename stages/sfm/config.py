@@ -41,12 +41,22 @@ class SfmConfig:
     points that carry the scale along a straight road: curvy_road 0.30% of path at 0.5,
     0.54% at 1.5)."""
     init_pair_candidates: PositiveInt = 2
-    """Initial pairs tried: COLMAP's own choice, then early wide pairs (``early_init_pairs``);
+    """Initial pairs tried: the early wide pairs of the drive (``early_init_pairs``), or COLMAP's
+    own search where the drive has none;
     the model explaining the most observations wins (``model_support``). Each costs a full
     mapping; the extra ones run alongside in worker processes (intersection's sfm stage: 55 s
     for two one after the other, 28 s side by side on two cores). With 12 px keyframes COLMAP's pick
     broke curvy_road (8.5% of path) and the early pair gave 0.31%; with 10 px the widest early
     pair, (1, 7), broke too (4.2%) and only a third, (2, 8), was sound (0.41%; 86 s at 3)."""
+    global_ba_growth: Annotated[float, Field(gt=1)] = 2.0
+    """Global bundle adjustment each time the model has grown by this factor in keyframes or
+    points (COLMAP: 1.1); local bundle adjustment after every keyframe in between. Measured on
+    the three clips with two initial pairs side by side: at 1.1 (and COLMAP's own pair search)
+    0.40-0.54 s per keyframe; at 2.0 0.21-0.25 s, and 0.38 / 0.14 / 0.17% of path (curvy_road,
+    intersection, rear_end) against 0.36 / 0.16 / 0.20%."""
+    global_ba_refinements: PositiveInt = 5
+    """Passes of each global bundle adjustment (filter, retriangulate, adjust again); COLMAP's 5.
+    They keep curvy_road sound: with one pass it ended at 0.62% of path, with two at 0.46-0.64%."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """COLMAP's random seed, for reproducible models (a non-negative C int)."""
     threads: PositiveInt = 1

@@ -38,6 +38,11 @@ def incremental_options(cfg: SfmConfig, init_pair: tuple[int, int] | None) -> py
     )
     if init_pair is not None:  # a forced pair would seed every further model too
         options.init_image_id1, options.init_image_id2 = init_pair
+        # COLMAP retries a forced pair init_num_trials (200) times before relaxing its limits;
+        # a pair's RANSAC repeats itself, so a few tries decide it (intersection: 2.8 s -> 0.1 s).
+        options.init_num_trials = FORCED_PAIR_TRIALS
+    options.ba_global_frames_ratio = options.ba_global_points_ratio = cfg.global_ba_growth
+    options.ba_global_max_refinements = cfg.global_ba_refinements
     # Registering from 2D-2D matches alone took 190 of curvy_road's 206 s and placed a stretch
     # of far-field keyframes 3-5 deg off; a keyframe that PnP cannot place starts a new model.
     options.structure_less_registration_fallback = False
@@ -55,6 +60,9 @@ def incremental_options(cfg: SfmConfig, init_pair: tuple[int, int] | None) -> py
     return options
 
 
+FORCED_PAIR_TRIALS = 10
+
+
 def early_init_pairs(db_path: Path, cfg: SfmConfig) -> list[tuple[int, int]]:
     """Well-conditioned initial pairs at the start of the drive: from each of the first
     keyframes, the widest verified calibrated pair (essential matrix) that still keeps
@@ -68,7 +76,7 @@ def early_init_pairs(db_path: Path, cfg: SfmConfig) -> list[tuple[int, int]]:
         calibrated = geometry.config == pycolmap.TwoViewGeometryConfiguration.CALIBRATED
         if calibrated and len(geometry.inlier_matches) >= min_inliers:
             widest[i] = max(widest.get(i, j), j)
-    return [(i, widest[i]) for i in sorted(widest)[: max(cfg.init_pair_candidates - 1, 0)]]
+    return [(i, widest[i]) for i in sorted(widest)[: cfg.init_pair_candidates]]
 
 
 def model_support(models: dict[int, pycolmap.Reconstruction]) -> tuple[int, int]:
@@ -89,10 +97,12 @@ def map_incremental(
 
     The model COLMAP grows depends strongly on its initial pair where the geometry is weak
     (curvy_road at 12 px keyframes: 8.5% of path from COLMAP's pick, 0.31% from an early one);
-    only internal evidence chooses, never ground truth or GPS. COLMAP's own pair is mapped here
-    (with the progress bar), the others alongside in worker processes, each on ``threads``.
+    only internal evidence chooses, never ground truth or GPS. The candidates are the early
+    wide pairs of the drive; COLMAP's own search (10 of intersection's 38 s of mapping, trying
+    every pair) runs only when the drive has none. The first is mapped here (with the progress
+    bar), the others alongside in worker processes, each on ``threads``.
     """
-    candidates = [None, *early_init_pairs(db_path, cfg)]
+    candidates = early_init_pairs(db_path, cfg) or [None]
     bar.set_description(f"sfm: incremental mapping from {len(candidates)} initial pairs")
     workers = max(1, min(len(candidates) - 1, (os.cpu_count() or 1) - 1))
     with worker_pool(workers, preload=("pycolmap",)) if len(candidates) > 1 else nullcontext() as pool:
@@ -100,11 +110,11 @@ def map_incremental(
             pool.apply_async(map_from_pair, (db_path, image_dir, out_dir / str(k), cfg, pair, log_path))
             for k, pair in enumerate(candidates[1:], 1)
         ]
-        map_from_pair(db_path, image_dir, out_dir / "0", cfg, None, None, bar)
+        map_from_pair(db_path, image_dir, out_dir / "0", cfg, candidates[0], None, bar)
         for job in alongside:
             job.get()
     found = [read_models(out_dir / str(k)) for k in range(len(candidates))]
-    return max(found, key=model_support)  # the first of equals: COLMAP's own pair
+    return max(found, key=model_support)  # the first of equals: the earliest pair
 
 
 def map_from_pair(
