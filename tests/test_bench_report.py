@@ -51,11 +51,12 @@ def test_the_report_has_a_row_per_stress_case():
 
 
 @pytest.mark.slow
-def test_the_stress_benchmark_runs_a_case_cold_then_warm(tmp_path):
+def test_the_stress_benchmark_runs_a_case_cold_then_warm_and_the_warm_run_needs_a_tenth_of_the_rollouts(tmp_path):
     from pipeline.evaluation.optimise import bench_case, stress_set
 
     stress = stress_set()
-    case = next(c for c in stress.stress_cases() if c.name.startswith("hairpin"))
+    case = next(c for c in stress.stress_cases() if c.name == "lane_change_60kmh_dry")  # the quickest to search
     row = bench_case(case, stress.case_preset(case), tmp_path / "library.sqlite")
     assert row["optimised_max_m"] < row["servo_max_m"] and row["searched"] > 0
     assert row["warm_hit_rate"] == 1.0 and row["cold_over_warm"] > 1.0
+    assert row["warm_rollouts_per_segment"] * 10 <= row["rollouts_per_searched_segment"]

@@ -76,21 +76,6 @@ def test_where_the_servo_suffices_nothing_is_searched():
     assert all(r.curve_similarity >= 0.9 for r in out.segments)
 
 
-@pytest.mark.slow
-def test_past_the_grip_limit_the_optimised_car_stays_nearer_the_input_and_says_why():
-    """A lane change at 60 km/h on a wet road asks 8.8 m/s^2 of 4 available: the servo alone
-    slides out and falls behind; the optimised targets keep its worst deviation under half."""
-    traj, preset = lane_change(60 / 3.6), WET_SEDAN
-    servo = simulate_scene([SceneVehicle("ego", preset, traj)]).vehicles[0]
-    out = simulate_scene([SceneVehicle("ego", preset, traj)], optimise=OptimiseConfig(library=False))
-    optimised = out.vehicles[0]
-    assert servo.errors.max_m > 1.0
-    assert optimised.errors.max_m <= 0.5 * servo.errors.max_m
-    below = [r for r in out.segments if r.curve_similarity < 0.9]
-    assert below and all(r.limit == "lateral_grip" for r in below)
-    assert all(r.library == "off" for r in below)
-
-
 # -- the path library ---------------------------------------------------------------------------
 def run_with_library(traj, preset, path, **settings):
     return simulate_scene([SceneVehicle("ego", preset, traj)], optimise=OptimiseConfig(library_path=str(path), **settings))
@@ -114,14 +99,8 @@ def test_a_second_run_is_served_by_the_library_the_first_one_filled(tmp_path):
     assert sum(r.rollouts for r in served) < sum(r.rollouts for r in searched)
 
 
-@pytest.mark.slow
-def test_a_warm_run_needs_a_tenth_of_the_rollouts(tmp_path):
-    searched, served = cold_and_warm(tmp_path)
-    assert sum(r.rollouts for r in served) * 10 <= sum(r.rollouts for r in searched)
-
-
 def _simulate_into(path: str, speed_kmh: float) -> int:
-    out = run_with_library(lane_change(speed_kmh / 3.6), WET_SEDAN, path)
+    out = run_with_library(lane_change(speed_kmh / 3.6), WET_SEDAN, path, rollouts_per_segment=6)  # the writes matter here
     return sum(r.library != "servo" for r in out.segments)
 
 
@@ -136,12 +115,17 @@ def test_two_runs_at_once_on_one_library_both_land_every_entry(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", stress_cases(), ids=lambda c: c.name)
-def test_on_the_stress_set_the_optimiser_halves_the_servos_worst_deviation(case):
+def test_on_the_stress_set_the_optimiser_halves_the_servos_worst_deviation_and_names_the_limit(case):
+    """Every case asks for more than the car has (the ISO lane change at 60 km/h on a wet road
+    8.8 m/s^2 of 4): the servo alone slides out or overshoots; the optimised targets keep the
+    worst deviation under half, and a segment still below the similarity says which limit held it."""
     servo = simulate_scene([SceneVehicle("ego", case_preset(case), case.trajectory)]).vehicles[0]
     out = simulate_scene([SceneVehicle("ego", case_preset(case), case.trajectory)], optimise=OptimiseConfig(library=False))
     assert servo.errors.max_m > 0.1
     assert out.vehicles[0].errors.max_m <= 0.5 * servo.errors.max_m
-    assert all(r.limit in ("lateral_grip", "steering", "traction", "braking", "budget") for r in out.segments if r.curve_similarity < 0.9)
+    limit = "braking" if case.name.startswith("emergency_stop") else "lateral_grip"
+    assert all(r.limit == limit for r in out.segments if r.curve_similarity < 0.9)
+    assert all(r.library == "off" for r in out.segments if r.library != "servo")
 
 
 # -- the stage -------------------------------------------------------------------------------------

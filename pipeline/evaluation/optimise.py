@@ -53,6 +53,7 @@ def bench_case(case, preset, library: Path) -> dict:
         "below_curve_similarity": sum(r.limit is not None for r in cold.segments),
         "limits": " ".join(sorted({r.limit for r in cold.segments if r.limit})) or "-",
         "rollouts_per_searched_segment": float(np.mean([r.rollouts for r in searched])) if searched else 0.0,
+        "warm_rollouts_per_segment": float(np.mean([r.rollouts for r in served])) if served else 0.0,
         "cold_hits": sum(r.library == "hit" for r in cold.segments),
         "cold_s": cold_s, "warm_s": warm_s, "cold_over_warm": cold_s / warm_s,
         "warm_hit_rate": sum(r.library == "hit" for r in served) / len(served) if served else None,

@@ -17,7 +17,7 @@ from stages.compare.report import write_report
 from stages.compare.simview import SimulatedView
 from stages.config import stage_config
 from stages.render import write_video
-from stages.video import iter_frames
+from stages.video import iter_frames, prefetched
 
 STAGE = "compare"
 
@@ -64,13 +64,15 @@ def _frames(run: Run, inputs: Inputs, cfg: CompareConfig, recording: Recording, 
     poses = inputs.world_from_cam(times)
     view = SimulatedView(run.path("simulate", "scene.xml"), inputs) if cfg.video else None
     try:
-        frames = zip(times, poses, outlines, iter_frames(inputs.video))
-        for t_s, world_from_cam, drawn, real_bgr in run.progress(frames, total=len(times), desc="compare"):
-            simulated = view.render(float(t_s), world_from_cam) if view else None
-            simulated_jpeg = _jpeg(simulated[..., ::-1], cfg.jpeg_quality) if simulated is not None else None
-            recording.log_frame(float(t_s), _jpeg(real_bgr, cfg.jpeg_quality), simulated_jpeg, drawn)
-            if simulated is not None:
-                yield np.hstack([draw_outlines(real_bgr[..., ::-1], drawn, recording.colours), simulated])
+        # the real frames are decoded and JPEG-encoded ahead in a thread, beside the renderer
+        with prefetched(iter_frames(inputs.video), lambda bgr: _jpeg(bgr, cfg.jpeg_quality)) as real:
+            frames = zip(times, poses, outlines, real)
+            for t_s, world_from_cam, drawn, (real_bgr, real_jpeg) in run.progress(frames, total=len(times), desc="compare"):
+                simulated = view.render(float(t_s), world_from_cam) if view else None
+                simulated_jpeg = _jpeg(simulated[..., ::-1], cfg.jpeg_quality) if simulated is not None else None
+                recording.log_frame(float(t_s), real_jpeg, simulated_jpeg, drawn)
+                if simulated is not None:
+                    yield np.hstack([draw_outlines(real_bgr[..., ::-1], drawn, recording.colours), simulated])
     finally:
         if view:
             view.close()
