@@ -1,6 +1,8 @@
 """The KLT tracker on images with known motion, the hood detector, and textureless input."""
 from __future__ import annotations
 
+import threading
+
 import cv2
 import numpy as np
 import pytest
@@ -8,6 +10,7 @@ import pytest
 from stages import track
 from stages.errors import InputError
 from stages.track import KltTracker, TrackConfig, detect_hood_rows, observation_steps
+from stages.video import prefetched
 
 W, H = 320, 180
 
@@ -85,3 +88,38 @@ def test_a_textureless_clip_is_an_error_after_counting(make_clip, tmp_path):
     with pytest.raises(InputError, match=r"only 0 trackable features per frame .* too dark or textureless"):
         run_stage(run, BY_NAME["track"], track.TrackConfig(), False, print)
     assert not (tmp_path / "run" / "track").exists()
+
+
+def test_corners_detected_ahead_give_the_tracks_of_the_plain_loop():
+    base = texture(seed=3)
+    images = [shifted(base, 3.0 * k, 0.5 * k) for k in range(25)]
+    plain, ahead = (KltTracker(TrackConfig(max_features=400), W, H, 0) for _ in range(2))
+    with prefetched(images, ahead.detect) as decoded:
+        for image, (same, corners) in zip(images, decoded):
+            ids_a, points_a, flow_a = (np.copy(v) for v in plain.step(image))
+            ids_b, points_b, flow_b = ahead.step(same, corners)
+            assert np.array_equal(ids_a, ids_b) and np.array_equal(points_a, points_b)
+            assert np.array_equal([flow_a], [flow_b], equal_nan=True)
+
+
+def test_prefetching_keeps_the_order_and_raises_the_threads_error_in_the_loop():
+    with prefetched(range(50), lambda k: k * k, depth=3) as pairs:
+        assert list(pairs) == [(k, k * k) for k in range(50)]
+
+    def broken(k):
+        if k == 7:
+            raise InputError("video.mp4", "frame 7 is damaged")
+        return k
+
+    seen = []
+    with pytest.raises(InputError, match="frame 7"), prefetched(range(50), broken) as pairs:
+        seen.extend(k for k, _ in pairs)
+    assert seen == list(range(7))
+
+
+def test_leaving_the_loop_early_stops_the_thread():
+    produced = []
+    with prefetched(range(10_000), produced.append, depth=2) as pairs:
+        next(pairs)
+    assert len(produced) <= 5  # the thread stopped within its queue's depth, not at the end
+    assert not any(t.name == "prefetch" for t in threading.enumerate())
