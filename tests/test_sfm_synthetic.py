@@ -95,3 +95,15 @@ def test_two_runs_give_byte_identical_poses(tmp_path):
         assert run_sfm(run, init_pair_candidates=2).registered_fraction == 1.0
         poses.append((tmp_path / attempt / "sfm" / "poses.csv").read_bytes())
     assert poses[0] == poses[1]
+
+
+def test_when_the_early_pairs_leave_keyframes_out_colmaps_own_pair_search_maps_the_drive(tmp_path, monkeypatch):
+    """Two neighbouring keyframes are too narrow a pair to start from: COLMAP's search takes over."""
+    monkeypatch.setattr(sfm.mapping, "early_init_pairs", lambda db_path, cfg: [(1, 2)])
+    mapped, map_candidates = [], sfm.mapping.map_candidates
+    monkeypatch.setattr(sfm.mapping, "map_candidates", lambda pairs, *args: mapped.append(pairs) or map_candidates(pairs, *args))
+    run, truth = make_sfm_run(tmp_path)
+    assert run_sfm(run).registered_fraction == 1.0
+    assert mapped == [[(1, 2)], [None]]
+    error = errors(run, truth)
+    assert error.centre_rms_fraction_of_path < 0.005 and error.rotation_rms_deg < 0.5

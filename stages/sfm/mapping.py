@@ -98,23 +98,37 @@ def map_incremental(
     The model COLMAP grows depends strongly on its initial pair where the geometry is weak
     (curvy_road at 12 px keyframes: 8.5% of path from COLMAP's pick, 0.31% from an early one);
     only internal evidence chooses, never ground truth or GPS. The candidates are the early
-    wide pairs of the drive; COLMAP's own search (10 of intersection's 38 s of mapping, trying
-    every pair) runs only when the drive has none. The first is mapped here (with the progress
-    bar), the others alongside in worker processes, each on ``threads``.
+    wide pairs of the drive. COLMAP's own search (10 of intersection's 38 s of mapping: it tries
+    every pair) runs only when they leave a keyframe unregistered, or the drive has none.
     """
-    candidates = early_init_pairs(db_path, cfg) or [None]
-    bar.set_description(f"sfm: incremental mapping from {len(candidates)} initial pairs")
-    workers = max(1, min(len(candidates) - 1, (os.cpu_count() or 1) - 1))
-    with worker_pool(workers, preload=("pycolmap",)) if len(candidates) > 1 else nullcontext() as pool:
+    with pycolmap.Database.open(str(db_path)) as db:
+        keyframes = db.num_images()
+    early = early_init_pairs(db_path, cfg)
+    found = map_candidates(early, db_path, image_dir, out_dir, cfg, bar, log_path)
+    if max((model_support(models)[0] for models in found), default=0) < keyframes:
+        bar.reset()
+        found += map_candidates([None], db_path, image_dir, out_dir / "search", cfg, bar, log_path)
+    return max(found, key=model_support)  # the first of equals: the earliest pair
+
+
+def map_candidates(
+    pairs: list, db_path: Path, image_dir: Path, out_dir: Path, cfg: SfmConfig, bar: tqdm, log_path: Path
+) -> list[dict[int, pycolmap.Reconstruction]]:
+    """The models mapped from each initial pair (``None``: COLMAP's search): the first here, with
+    the progress bar, the others alongside in worker processes, each on ``threads``."""
+    if not pairs:
+        return []
+    bar.set_description(f"sfm: incremental mapping from {len(pairs)} initial pair(s)")
+    workers = max(1, min(len(pairs) - 1, (os.cpu_count() or 1) - 1))
+    with worker_pool(workers, preload=("pycolmap",)) if len(pairs) > 1 else nullcontext() as pool:
         alongside = [
             pool.apply_async(map_from_pair, (db_path, image_dir, out_dir / str(k), cfg, pair, log_path))
-            for k, pair in enumerate(candidates[1:], 1)
+            for k, pair in enumerate(pairs[1:], 1)
         ]
-        map_from_pair(db_path, image_dir, out_dir / "0", cfg, candidates[0], None, bar)
+        map_from_pair(db_path, image_dir, out_dir / "0", cfg, pairs[0], None, bar)
         for job in alongside:
             job.get()
-    found = [read_models(out_dir / str(k)) for k in range(len(candidates))]
-    return max(found, key=model_support)  # the first of equals: the earliest pair
+    return [read_models(out_dir / str(k)) for k in range(len(pairs))]
 
 
 def map_from_pair(
