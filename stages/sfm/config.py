@@ -48,15 +48,18 @@ class SfmConfig:
     for two one after the other, 28 s side by side on two cores). With 12 px keyframes COLMAP's pick
     broke curvy_road (8.5% of path) and the early pair gave 0.31%; with 10 px the widest early
     pair, (1, 7), broke too (4.2%) and only a third, (2, 8), was sound (0.41%; 86 s at 3)."""
-    global_ba_growth: Annotated[float, Field(gt=1)] = 2.0
+    global_ba_growth: Annotated[float, Field(gt=1)] = 1.4
     """Global bundle adjustment each time the model has grown by this factor in keyframes or
-    points (COLMAP: 1.1); local bundle adjustment after every keyframe in between. Measured on
-    the three clips with two initial pairs side by side: at 1.1 (and COLMAP's own pair search)
-    0.40-0.54 s per keyframe; at 2.0 0.21-0.25 s, and 0.38 / 0.14 / 0.17% of path (curvy_road,
-    intersection, rear_end) against 0.36 / 0.16 / 0.20%."""
-    global_ba_refinements: PositiveInt = 5
-    """Passes of each global bundle adjustment (filter, retriangulate, adjust again); COLMAP's 5.
-    They keep curvy_road sound: with one pass it ended at 0.62% of path, with two at 0.46-0.64%."""
+    points (COLMAP: 1.1); local bundle adjustment after every keyframe in between. With 3
+    refinement passes, on the three clips (two initial pairs side by side): 0.19-0.27 s per
+    keyframe against 0.40-0.54 s at COLMAP's 1.1 and 5 passes (and its own pair search); SfM
+    0.31 / 0.20 / 0.18% of path (curvy_road, intersection, rear_end) against 0.36 / 0.16 / 0.20%;
+    the fused RPE(1 s) 0.108 / 0.083 / 0.020 m against 0.107 / 0.081 / 0.020 m. At 2.0 and 5
+    passes SfM was as good (0.38 / 0.14 / 0.17%) but curvy_road's fused RPE 22% worse (0.131 m):
+    fewer global adjustments leave more local error in the relative motion that fuse uses."""
+    global_ba_refinements: PositiveInt = 3
+    """Passes of each global bundle adjustment (filter, retriangulate, adjust again; COLMAP: 5).
+    curvy_road at growth 1.4: 0.31% of path at 3 passes, 0.41% at 5, 0.46-0.64% at 2, 0.62% at 1."""
     seed: Annotated[int, Field(ge=0, le=2**31 - 1)] = 0
     """COLMAP's random seed, for reproducible models (a non-negative C int)."""
     threads: PositiveInt = 1

@@ -99,11 +99,12 @@ def map_incremental(
     (curvy_road at 12 px keyframes: 8.5% of path from COLMAP's pick, 0.31% from an early one);
     only internal evidence chooses, never ground truth or GPS. The candidates are the early
     wide pairs of the drive. COLMAP's own search (10 of intersection's 38 s of mapping: it tries
-    every pair) runs only when they leave a keyframe unregistered, or the drive has none.
+    every pair) runs only when they leave a keyframe unregistered, the drive has none, or the
+    matches are SIFT's (the baseline is COLMAP's own path).
     """
     with pycolmap.Database.open(str(db_path)) as db:
         keyframes = db.num_images()
-    early = early_init_pairs(db_path, cfg)
+    early = early_init_pairs(db_path, cfg) if cfg.matcher == "klt" else []  # SIFT: COLMAP's own path, the baseline
     found = map_candidates(early, db_path, image_dir, out_dir, cfg, bar, log_path)
     if max((model_support(models)[0] for models in found), default=0) < keyframes:
         bar.reset()
