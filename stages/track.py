@@ -223,7 +223,7 @@ def run(run: Run, cfg: TrackConfig) -> TrackResult:
     start = time.perf_counter()
     klt_s = 0.0
     # Decoding and corner detection run a few frames ahead on the second core (the same corners
-    # as detecting in the loop; on curvy_road, which re-seeds every frame, 88 -> N frames/s).
+    # as detecting in the loop; curvy_road, which re-seeds every frame: 81 -> 130 frames/s).
     with prefetched(iter_frames(scene.video, gray=True), tracker.detect) as decoded:
         for k, (gray, corners) in enumerate(run.progress(decoded, len(frames_t), "track")):
             t0 = time.perf_counter()

@@ -31,6 +31,10 @@ def map_database(
     return pycolmap.global_mapping(str(db_path), str(image_dir), str(out_dir), options)
 
 
+FORCED_PAIR_TRIALS = 10
+"""Tries of a forced initial pair before COLMAP relaxes its limits (its own: 200)."""
+
+
 def incremental_options(cfg: SfmConfig, init_pair: tuple[int, int] | None) -> pycolmap.IncrementalPipelineOptions:
     """COLMAP's incremental mapper set up for calibrated KLT tracks along a drive."""
     options = pycolmap.IncrementalPipelineOptions(
@@ -58,9 +62,6 @@ def incremental_options(cfg: SfmConfig, init_pair: tuple[int, int] | None) -> py
     # the points that fix the scale (curvy_road, 12 px keyframes: 1.5% of path without, 0.83% with).
     options.triangulation.ignore_two_view_tracks = False
     return options
-
-
-FORCED_PAIR_TRIALS = 10
 
 
 def early_init_pairs(db_path: Path, cfg: SfmConfig) -> list[tuple[int, int]]:
