@@ -121,10 +121,11 @@ def test_on_the_stress_set_the_optimiser_halves_the_servos_worst_deviation_and_n
     worst deviation under half, and a segment still below the similarity says which limit held it."""
     servo = simulate_scene([SceneVehicle("ego", case_preset(case), case.trajectory)]).vehicles[0]
     out = simulate_scene([SceneVehicle("ego", case_preset(case), case.trajectory)], optimise=OptimiseConfig(library=False))
-    assert servo.errors.max_m > 0.1
+    assert servo.errors.max_m > 1.0
     assert out.vehicles[0].errors.max_m <= 0.5 * servo.errors.max_m
     limit = "braking" if case.name.startswith("emergency_stop") else "lateral_grip"
-    assert all(r.limit == limit for r in out.segments if r.curve_similarity < 0.9)
+    below = [r for r in out.segments if r.curve_similarity < 0.9]
+    assert below and all(r.limit == limit for r in below)
     assert all(r.library == "off" for r in out.segments if r.library != "servo")
 
 
