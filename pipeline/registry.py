@@ -40,7 +40,7 @@ STAGES: tuple[StageSpec, ...] = (
               "KLT feature tracks with forward-backward check", True),
     StageSpec("sfm", sfm.run, sfm.SfmConfig, ("ingest", "track"), ("video",),
               "COLMAP structure from motion on keyframes", True),
-    StageSpec("fuse", fuse.run, fuse.FuseConfig, ("ingest", "track", "sfm"), (),
+    StageSpec("fuse", fuse.run, fuse.FuseConfig, ("ingest", "track", "sfm"), (SCENE,),
               "GTSAM smoother of SfM + GPS: metric trajectory"),
     StageSpec("simulate", simulate.run, simulate.SimulateConfig, ("ingest", "fuse"), (SCENE, "ego.trajectory", "vehicles."),
               "MuJoCo replay with the PD servo", outside=simulate.outside_state),

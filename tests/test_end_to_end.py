@@ -45,6 +45,24 @@ def test_the_fused_trajectory_is_as_good_as_the_gps_bias_allows(pipeline_run):
     assert errors.ate_m <= gps_floor_m(clip, duration_s) + 0.3
 
 
+SURVEY_NOT_APPLIED = {"curvy_road": "ambiguous"}
+"""Clips whose obstacles do not anchor the path, and why: curvy_road's 0.1 m posts hold ten
+points, which fit a second offset 0.9 m away almost as well (0.94 of the peak)."""
+
+
+def test_where_the_surveyed_obstacles_anchor_the_path_it_loses_the_gps_bias(pipeline_run):
+    """SfM points on the scene's obstacles give the offset of the fused path: once removed, the
+    path is within 0.35 m of the truth (RMS), under half of the GPS's own mean error."""
+    clip, run = pipeline_run
+    survey = run.read_json("fuse", "stats.json")["survey"]
+    if clip.name in SURVEY_NOT_APPLIED:
+        assert survey["status"].startswith(SURVEY_NOT_APPLIED[clip.name])
+        return
+    assert survey["status"] == "applied" and survey["landmarks"] >= 10
+    duration_s = run.read_json("ingest", "stats.json")["duration_s"]
+    assert fused_errors(clip, run).ate_m <= min(0.35, 0.5 * gps_floor_m(clip, duration_s))
+
+
 def test_the_fused_trajectory_meets_the_relative_yaw_and_speed_bounds(pipeline_run):
     clip, run = pipeline_run
     errors = fused_errors(clip, run)
@@ -119,11 +137,10 @@ def _iou(a, b):
 
 
 OVERLAY_GAPS = {
-    "rear_end": "the lead's median IoU is 0.48",
     "curvy_road": "the slow car's median IoU is 0.37",
 }
-"""Clips whose overlay misses the bound: the other vehicles' files are in the true frame, the fused
-camera carries the GPS's bias (ATE 0.75 and 1.6 m), and nothing yet ties them together from the video."""
+"""Clips whose overlay misses the bound: the other vehicles' files are in the true frame and the
+fused camera carries the GPS's bias (ATE 1.6 m), which survey anchoring leaves (SURVEY_NOT_APPLIED)."""
 
 
 def test_the_overlay_outlines_each_vehicle_where_the_video_shows_it(pipeline_run, request):

@@ -13,7 +13,7 @@ from stages import geometry
 from stages.artifacts import (CameraRecord, KeyframePoses, Run, Table, read_camera, read_frame_times, read_gps_table,
                               read_keyframe_poses)
 from stages.geodesy import EnuFrame
-from stages.sfm_points import SfmPoints, read_sfm_points
+from stages.sfm_points import SfmPoints, placed_in_world, read_sfm_points
 from stages.simulate.bumpers import PART_NAMES
 from stages.simulate.presets import VehiclePreset, vehicle_preset
 from stages.trajectory import Trajectory, read_trajectory
@@ -166,36 +166,13 @@ def tracking_error(vehicle: SimVehicle, fused: Fused, ego: str) -> tuple[np.ndar
     return t_s[inside], np.linalg.norm(sim - xy[inside], axis=1)
 
 
-MIN_POINT_VIEWS = 3
-"""A point seen by fewer keyframes is too poorly triangulated to show."""
-MAX_POINT_RANGE_M = 80.0
-"""Farther from its nearest keyframe than this, a point's depth is mostly noise."""
-
-
 def sfm_points_in_world(inputs: Inputs) -> tuple[np.ndarray, np.ndarray]:
-    """Every SfM point (ENU metres, colours) placed by its nearest keyframe: in that camera's
-    frame, scaled by the local ratio of the estimated to the SfM camera steps, then through the
-    estimated camera pose. The fused path is what the rest of the run stands on; one Sim3 per
-    model would leave the points off it wherever the model's scale drifts."""
-    from scipy.spatial import cKDTree
-
+    """Every SfM point (ENU metres, colours) placed through the estimated camera poses
+    (:func:`stages.sfm_points.placed_in_world`)."""
     xyz, rgb = [np.zeros((0, 3))], [np.zeros((0, 3), np.uint8)]
     for model, points in inputs.sfm_points.items():
         keys = inputs.keyframes.of_model(model)
-        points = points.take(points.track_length >= MIN_POINT_VIEWS)
-        if len(keys.t_s) < 3 or not len(points.xyz):
-            continue
-        cam_from_model = keys.cam_from_world
-        model_centres = geometry.invert(cam_from_model)[:, :3, 3]
-        world_from_cam = inputs.world_from_cam(keys.t_s)
-        step_model = np.linalg.norm(np.gradient(model_centres, axis=0), axis=1)
-        step_world = np.linalg.norm(np.gradient(world_from_cam[:, :3, 3], axis=0), axis=1)
-        moving = step_model > 1e-6 * np.linalg.norm(np.ptp(model_centres, axis=0))
-        ratio = np.divide(step_world, step_model, out=np.full_like(step_world, np.nan), where=moving)
-        scale = np.where(np.isfinite(ratio), ratio, np.nanmedian(ratio) if np.isfinite(ratio).any() else np.nan)
-        nearest = cKDTree(model_centres).query(points.xyz)[1]
-        in_cam = scale[nearest, None] * geometry.transform_points(cam_from_model[nearest], points.xyz)
-        near = np.isfinite(in_cam).all(axis=1) & (np.linalg.norm(in_cam, axis=1) <= MAX_POINT_RANGE_M)
-        xyz.append(geometry.transform_points(world_from_cam[nearest[near]], in_cam[near]))
-        rgb.append(points.rgb[near])
+        world, rows, _ = placed_in_world(points, geometry.invert(keys.cam_from_world), inputs.world_from_cam(keys.t_s))
+        xyz.append(world)
+        rgb.append(points.rgb[rows])
     return np.concatenate(xyz), np.concatenate(rgb)

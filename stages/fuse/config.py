@@ -87,6 +87,28 @@ class FuseConfig:
     (measured: 0.9-1.5x with sound synthetic SfM on the three sample clips; 4.7x with curvy_road's
     broken real model, 5.4x with a model turning away at 1.5 deg/s; GPS alone fits its fixes more
     closely than the truth does, so sound SfM often shows > 1x)."""
+    survey_anchor: bool = True
+    """Translate the fused path onto the scene's surveyed obstacles where SfM points show them
+    (survey.py); off: the path keeps the GPS's own bias."""
+    survey_kernel_m: PositiveFloat = 0.2
+    """A point counts fully on an obstacle's outline and not at all this far off it. Measured on
+    the three sample clips (fused ATE against the truth): 0.1 m finds too few points (curvy_road
+    6.8), 0.3-0.4 m blurs intersection's peak (ATE 0.30 against 0.27 m at 0.2)."""
+    survey_search_sigmas: PositiveFloat = 3.0
+    """The offset is searched within this many horizontal sigmas of one fix (UERE x HDOP): a
+    2-D Gaussian lies within 3 sigmas 99% of the time. The path's own sigma_xy does not bound the
+    bias: rear_end's 10 Hz fixes give 0.07 m against a 0.75 m bias."""
+    survey_min_support: PositiveFloat = 10.0
+    """Fewest points on the obstacles' surfaces (the peak's score) for the offset to be applied."""
+    survey_distinct_m: PositiveFloat = 1.0
+    """An offset this far from the peak is a rival; it must score below survey_max_runner_up of it."""
+    survey_max_drift_m_s: NonNegativeFloat = 0.1
+    """Fastest change of the offset searched (0: a constant offset). Measured on the fused paths
+    against the truth: 0.03-0.07 m/s over the sample clips; a constant offset left intersection
+    0.45 m off at the crash, a drifting one 0.16 m."""
+    survey_max_runner_up: Fraction = 0.8
+    """Measured: the true offset's rivals scored 0.42 (rear_end) and 0.72 (intersection, parked
+    cars a car's width apart); curvy_road's thin posts leave a near tie, 0.94, not applied."""
 
     def __post_init__(self):
         low, high = self.road_depression_deg
@@ -156,5 +178,8 @@ class FuseResult:
     rounds: int
     sigma_xy_median_m: float
     sigma_xy_max_m: float
+    survey: dict
+    """Survey anchoring (survey.Anchor): status, offset_m (fused minus surveyed, east and north),
+    support_points, support_at_zero, landmarks, runner_up_ratio."""
     wall_s: float
     warnings: list[str] = field(default_factory=list)

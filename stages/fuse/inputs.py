@@ -10,7 +10,7 @@ from stages import geometry
 from stages.artifacts import Run, read_camera, read_frame_times, read_gps_table, read_keyframe_poses
 from stages.columns import Columns
 from stages.errors import InputError
-from stages.sfm_points import read_sfm_points
+from stages.sfm_points import SfmPoints, read_sfm_points
 
 
 @dataclass(frozen=True)
@@ -56,8 +56,8 @@ class SfmModel:
     t_s: np.ndarray
     world_from_cam: np.ndarray
     """(k, 4, 4) camera poses (OpenCV axes) in model units."""
-    points: np.ndarray
-    """(m, 3) reconstructed 3-D points in model units (used for the road plane)."""
+    points: SfmPoints
+    """Its reconstructed 3-D points in model units (for the road plane and survey anchoring)."""
 
     @property
     def duration_s(self) -> float:
@@ -115,7 +115,7 @@ def read_models(run: Run) -> list[SfmModel]:
         rows = np.flatnonzero(poses.model == model_id)
         rows = rows[np.argsort(poses.t_s[rows], kind="stable")]
         if len(rows) >= 2:
-            models.append(SfmModel(int(model_id), poses.t_s[rows], world_from_cam[rows], read_sfm_points(run, int(model_id)).xyz))
+            models.append(SfmModel(int(model_id), poses.t_s[rows], world_from_cam[rows], read_sfm_points(run, int(model_id))))
     return sorted(models, key=lambda m: -len(m.t_s))
 
 

@@ -89,7 +89,7 @@ def local_scale(model: SfmModel, rig: Rig, view: RoadView, window_s: float, fall
     """
     cam_from_world = geometry.invert(model.world_from_cam)
     heights = np.array([
-        road_height(geometry.transform_points(cam_from_world[k][None], model.points), rig.vehicle_from_cam[:3, :3], view)
+        road_height(geometry.transform_points(cam_from_world[k][None], model.points.xyz), rig.vehicle_from_cam[:3, :3], view)
         for k in range(len(model.t_s))
     ])
     measured = np.isfinite(heights)

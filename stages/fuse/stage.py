@@ -10,14 +10,14 @@ marginals -> fuse/trajectory.csv, .geojson, .gpx (export.py). Settings and the r
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
 from stages import geometry
 from stages.artifacts import Run
 from stages.errors import InputError
-from stages.fuse import graph, gps_priors, motion, standstill, timesync
+from stages.fuse import graph, gps_priors, motion, standstill, survey, timesync
 from stages.fuse.align import MetricModel, align_models, model_stats, prepare_models
 from stages.fuse.config import FuseConfig, FuseResult
 from stages.fuse.export import output_table, write_maps
@@ -160,6 +160,23 @@ def consistent_fit(prep: Prepared, cfg: FuseConfig) -> tuple[Fit, Prepared]:
     return alone, replace(prep, models=[], mode="gps_only", reason="SfM disagrees with GPS", warnings=[*prep.warnings, warning])
 
 
+def anchor_to_survey(run: Run, prep: Prepared, fitted: Fit, out_t: np.ndarray, poses: np.ndarray,
+                     cfg: FuseConfig) -> survey.Anchor:
+    """The fused path's offset from the scene's surveyed obstacles (survey.py), searched within
+    survey_search_sigmas of one fix's horizontal sigma: the GPS bias is as large as a fix's error,
+    whatever the path's own sigma (which averages the fixes' white noise down, not their bias)."""
+    if not cfg.survey_anchor:
+        return survey.Anchor("off")
+    obstacles = run.scene().obstacles if (run.root / Run.SCENE).exists() else []
+    fix_sigma_m = fitted.solution.uere_m[0] * float(np.median(prep.gps.hdop))
+    search = survey.Search(cfg.survey_search_sigmas * fix_sigma_m, cfg.survey_kernel_m, cfg.survey_min_support,
+                           cfg.survey_distinct_m, cfg.survey_max_runner_up, cfg.survey_max_drift_m_s)  # fmt: skip
+    found = survey.survey_anchor(obstacles, prep.models, prep.inputs.rig, out_t, poses, search)
+    if obstacles and prep.models and not found.applied:
+        prep.warnings.append(f"survey anchoring not applied ({found.status}); the path keeps the GPS's bias")
+    return found
+
+
 def run(run: Run, cfg: FuseConfig) -> FuseResult:
     start = time.perf_counter()
     fitted, prep = consistent_fit(prepare(run, cfg), cfg)
@@ -170,7 +187,12 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
     except RuntimeError:  # GTSAM's Cholesky of a nearly indeterminate system; LM's damping hid it
         sigma = np.full(len(out_node), np.nan)
         prep.warnings.append("marginal covariances could not be computed (nearly indeterminate system); sigma_xy is empty")
-    table = output_table(out_t, solution.poses[out_node], sigma)
+    poses = solution.poses[out_node]
+    found = anchor_to_survey(run, prep, fitted, out_t, poses, cfg)
+    if found.applied:
+        poses = poses.copy()
+        poses[:, :2, 3] -= found.at(out_t)
+    table = output_table(out_t, poses, sigma)
 
     origin = run.read_json("ingest", "origin.json")
     run.write_table(STAGE, "trajectory.csv", table)
@@ -203,6 +225,7 @@ def run(run: Run, cfg: FuseConfig) -> FuseResult:
         rounds=solution.rounds,
         sigma_xy_median_m=float(np.median(sigma)),
         sigma_xy_max_m=float(np.max(sigma)),
+        survey=asdict(found),
         wall_s=time.perf_counter() - start,
         warnings=prep.warnings,
     )
