@@ -209,3 +209,21 @@ def test_the_simulated_car_is_no_farther_from_the_truth_than_the_fused_path_and_
     assert e_sim.ate_m <= e_fused.ate_m + 0.005 and e_sim.rpe_m <= e_fused.rpe_m + 0.005
     assert stats["infeasible"] == []
     assert stats["segments"]["below_curve_similarity"] == 0
+
+
+def test_where_the_path_is_anchored_the_simulated_crash_is_the_truths(pipeline_run):
+    """On the fused inputs, once the survey has taken the GPS bias out (SURVEY_NOT_APPLIED: not
+    on curvy_road, whose crash stays 0.65 s early): first contact within 0.05 s between the right
+    two bodies, each vehicle's delta-V within 15 % and PDOF within 15 deg, and a second later,
+    by physics alone, each crashed car within 1.0 m and 10 deg of the truth."""
+    from pipeline.evaluation.crash import crash_errors
+
+    clip, run = pipeline_run
+    if clip.name in SURVEY_NOT_APPLIED:
+        pytest.skip(f"{clip.name}: survey anchoring does not apply ({SURVEY_NOT_APPLIED[clip.name]})")
+    figures = crash_errors(clip, run)
+    assert figures["first_event_bodies_right"] and abs(figures["first_contact_error_s"]) <= 0.05
+    for name in crash_facts(clip)["vehicles"]:
+        vehicle = figures[name]
+        assert abs(vehicle["delta_v_error_pct"]) <= 15.0 and vehicle["pdof_error_deg"] <= 15.0, name
+        assert vehicle["position_error_after_m"] <= 1.0 and vehicle["heading_error_after_deg"] <= 10.0, name

@@ -69,6 +69,13 @@ def test_a_bias_that_wanders_over_the_clip_is_followed():
         np.testing.assert_allclose(found.at(np.array([t_s]))[0], BIAS_M + (t_s - 4.0) * np.array([0.04, -0.03]), atol=atol_m)
 
 
+def test_no_drift_searched_gives_a_constant_offset():
+    search = Search(**{**SEARCH.__dict__, "max_drift_m_s": 0.0})
+    found = anchor(Landmarks.of(street()), seen(*street_points(np.random.default_rng(0))), search)
+    assert found.applied and found.drift_m_s == (0.0, 0.0)
+    np.testing.assert_allclose(found.offset_m, BIAS_M, atol=0.05)
+
+
 def test_points_on_the_road_alone_give_no_anchor():
     rng = np.random.default_rng(1)
     xy = np.column_stack([rng.uniform(-6, 6, 500), rng.uniform(0, 90, 500)])

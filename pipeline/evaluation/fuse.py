@@ -1,5 +1,5 @@
 """Fuse benchmark section: per clip, trajectory errors against ground truth for GPS only,
-SfM + Sim3 only and fused, fusion wall time, and the time-sync error with the GPS clock shifted
+SfM + Sim3 only, fused without survey anchoring and fused, survey anchoring's outcome, fusion wall time, and the time-sync error with the GPS clock shifted
 by a known 1.5 s (``reenact bench`` adds it as a section).
 
 Uses the run's real ``sfm/`` when the sfm stage wrote it, else synthetic SfM made from the
@@ -30,10 +30,13 @@ KNOWN_SHIFT_S = 1.5
 
 
 def _copy_stages(run: Run, root: Path, stages: tuple[str, ...]) -> Run:
+    """The artifacts of ``stages`` and the scene record (its obstacles anchor fuse) in ``root``."""
     shutil.rmtree(root, ignore_errors=True)
     for stage in stages:
         if (run.root / stage).is_dir():
             shutil.copytree(run.root / stage, root / stage)
+    if (run.root / Run.SCENE).is_file():
+        shutil.copy2(run.root / Run.SCENE, root / Run.SCENE)
     return Run(root, quiet=True)
 
 
@@ -69,21 +72,36 @@ def bench(clip_dir: Path, run: Run) -> dict:
         vehicle_from_cam = read_camera(sfm_run).vehicle_from_cam
         write_synthetic_sfm(sfm_run, camera.t_s, camera.world_from_cam, vehicle_from_cam, SfmFaults(), seed=1)
     fuse(gps_run, cfg)
+    unanchored_run = _copy_stages(sfm_run, work / "unanchored", ("ingest", "track", "sfm"))
+    fuse(unanchored_run, replace(cfg, survey_anchor=False))
     started = time.perf_counter()
     result = fuse(sfm_run, cfg)
     wall_s = time.perf_counter() - started
     sync_error_s, sync_sigma_s = time_sync_error(sfm_run, work / "shifted", cfg)
     out = {"sfm_source": source, "mode": result.mode, "fuse_wall_s": wall_s, "gps_outliers": result.gps_outliers,
            "time_offset_s": result.time_offset_s, "time_sync_error_s": sync_error_s, "time_sync_sigma_s": sync_sigma_s,
-           "scale_drift": result.scale_drift}  # fmt: skip
+           "scale_drift": result.scale_drift, **survey_figures(result.survey)}  # fmt: skip
     methods = {
         "gps": gps_run.read_table("fuse", "trajectory.csv"),
         "sim3": sim3_trajectory(sfm_run, cfg),
+        "fused_unanchored": unanchored_run.read_table("fuse", "trajectory.csv"),
         "fused": sfm_run.read_table("fuse", "trajectory.csv"),
     }
     for name, table in methods.items():
         out.update({f"{name}_{k}": v for k, v in _errors(table, truth).items()})
     return out
+
+
+def survey_figures(survey: dict) -> dict:
+    """Survey anchoring's outcome (fuse/survey.py) as bench figures."""
+    return {
+        "survey_status": survey["status"].split(":")[0],
+        "survey_offset_m": float(np.hypot(*survey["offset_m"])),
+        "survey_drift_m_s": float(np.hypot(*survey["drift_m_s"])),
+        "survey_support_points": survey["support_points"],
+        "survey_landmarks": survey["landmarks"],
+        "survey_runner_up_ratio": survey["runner_up_ratio"],
+    }
 
 
 def sim3_trajectory(run: Run, cfg: FuseConfig) -> dict:

@@ -102,10 +102,11 @@ class FuseConfig:
     """Fewest points on the obstacles' surfaces (the peak's score) for the offset to be applied."""
     survey_distinct_m: PositiveFloat = 1.0
     """An offset this far from the peak is a rival; it must score below survey_max_runner_up of it."""
-    survey_max_drift_m_s: NonNegativeFloat = 0.1
-    """Fastest change of the offset searched (0: a constant offset). Measured on the fused paths
-    against the truth: 0.03-0.07 m/s over the sample clips; a constant offset left intersection
-    0.45 m off at the crash, a drifting one 0.16 m."""
+    survey_max_drift_m_s: NonNegativeFloat = 0.05
+    """Fastest change of the offset searched (0: a constant offset). Measured against the truth
+    (ATE / distance at first contact / RPE 1 s, m): intersection 0.27 / 0.46 / 0.083 with a
+    constant offset, 0.13 / 0.12 / 0.090 at 0.05 m/s, 0.16 / 0.18 / 0.098 at 0.1 (the along-track
+    drift is the weakly seen one); rear_end 0.11 / 0.23 / 0.020, 0.10 / 0.19 / 0.024, 0.12 / 0.23 / 0.021."""
     survey_max_runner_up: Fraction = 0.8
     """Measured: the true offset's rivals scored 0.42 (rear_end) and 0.72 (intersection, parked
     cars a car's width apart); curvy_road's thin posts leave a near tie, 0.94, not applied."""

@@ -194,8 +194,9 @@ def local_maxima(score: np.ndarray) -> np.ndarray:
 
 
 def grid(radius: float, step: float, centre: np.ndarray = np.zeros(2)) -> np.ndarray:
-    """A square grid of 2-vectors within +-radius of ``centre``, flattened row by row."""
-    axis = np.arange(-radius, radius + step / 2, step)
+    """A square grid of 2-vectors within +-radius of ``centre``, flattened row by row (the
+    centre alone for a radius of 0)."""
+    axis = np.arange(-radius, radius + step / 2, step) if radius > 0 else np.zeros(1)
     return centre + np.stack(np.meshgrid(axis, axis, indexing="ij"), axis=-1).reshape(-1, 2)
 
 
