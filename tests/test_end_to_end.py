@@ -45,22 +45,14 @@ def test_the_fused_trajectory_is_as_good_as_the_gps_bias_allows(pipeline_run):
     assert errors.ate_m <= gps_floor_m(clip, duration_s) + 0.3
 
 
-SURVEY_NOT_APPLIED = {"curvy_road": "ambiguous"}
-"""Clips whose obstacles do not anchor the path, and why: curvy_road's 0.1 m posts hold ten
-points, which fit a second offset 0.9 m away almost as well (0.94 of the peak)."""
-
-
-def test_where_the_surveyed_obstacles_anchor_the_path_it_loses_the_gps_bias(pipeline_run):
+def test_the_surveyed_obstacles_anchor_the_path_and_take_out_the_gps_bias(pipeline_run):
     """SfM points on the scene's obstacles give the offset of the fused path: once removed, the
-    path is within 0.35 m of the truth (RMS), under half of the GPS's own mean error."""
+    path is within 0.3 m of the truth (RMS), under half of the GPS's own mean error."""
     clip, run = pipeline_run
     survey = run.read_json("fuse", "stats.json")["survey"]
-    if clip.name in SURVEY_NOT_APPLIED:
-        assert survey["status"].startswith(SURVEY_NOT_APPLIED[clip.name])
-        return
-    assert survey["status"] == "applied" and survey["landmarks"] >= 10
+    assert survey["status"] == "applied" and survey["landmarks"] >= 5
     duration_s = run.read_json("ingest", "stats.json")["duration_s"]
-    assert fused_errors(clip, run).ate_m <= min(0.35, 0.5 * gps_floor_m(clip, duration_s))
+    assert fused_errors(clip, run).ate_m <= min(0.3, 0.5 * gps_floor_m(clip, duration_s))
 
 
 def test_the_fused_trajectory_meets_the_relative_yaw_and_speed_bounds(pipeline_run):
@@ -136,20 +128,11 @@ def _iou(a, b):
     return w * h / (area(a) + area(b) - w * h)
 
 
-OVERLAY_GAPS = {
-    "curvy_road": "the slow car's median IoU is 0.37",
-}
-"""Clips whose overlay misses the bound: the other vehicles' files are in the true frame and the
-fused camera carries the GPS's bias (ATE 1.6 m), which survey anchoring leaves (SURVEY_NOT_APPLIED)."""
-
-
-def test_the_overlay_outlines_each_vehicle_where_the_video_shows_it(pipeline_run, request):
+def test_the_overlay_outlines_each_vehicle_where_the_video_shows_it(pipeline_run):
     """Before first contact, each other vehicle's box drawn where physics and the fused camera put
     it overlaps the box of the same vehicle on its true path seen through the true camera: median
     IoU >= 0.5 over the frames where it is wholly in view and nearer than 60 m."""
     clip, run = pipeline_run
-    if clip.name in OVERLAY_GAPS:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=OVERLAY_GAPS[clip.name]))
     inputs = read_inputs(run)
     t = inputs.frame_t_s[inputs.frame_t_s < crash_facts(clip)["first_contact_t_s"]]
     camera = camera_truth(clip)
@@ -211,16 +194,16 @@ def test_the_simulated_car_is_no_farther_from_the_truth_than_the_fused_path_and_
     assert stats["segments"]["below_curve_similarity"] == 0
 
 
-def test_where_the_path_is_anchored_the_simulated_crash_is_the_truths(pipeline_run):
-    """On the fused inputs, once the survey has taken the GPS bias out (SURVEY_NOT_APPLIED: not
-    on curvy_road, whose crash stays 0.65 s early): first contact within 0.05 s between the right
-    two bodies, each vehicle's delta-V within 15 % and PDOF within 15 deg, and a second later,
-    by physics alone, each crashed car within 1.0 m and 10 deg of the truth."""
+def test_on_the_anchored_fused_inputs_the_simulated_crash_is_the_truths(pipeline_run, request):
+    """On the fused inputs, the GPS bias taken out by the survey: first contact within 0.05 s
+    between the right two bodies, each vehicle's delta-V within 15 % and PDOF within 15 deg, and a
+    second later, by physics alone, each crashed car within 1.0 m and 10 deg of the truth."""
     from pipeline.evaluation.crash import crash_errors
 
     clip, run = pipeline_run
-    if clip.name in SURVEY_NOT_APPLIED:
-        pytest.skip(f"{clip.name}: survey anchoring does not apply ({SURVEY_NOT_APPLIED[clip.name]})")
+    if clip.name == "curvy_road":
+        request.applymarker(pytest.mark.xfail(strict=True, reason="the sideswipe is missed: the truth's shells graze, and "
+                                              "the fused ego is 0.29 m off at the moment of contact"))  # fmt: skip
     figures = crash_errors(clip, run)
     assert figures["first_event_bodies_right"] and abs(figures["first_contact_error_s"]) <= 0.05
     for name in crash_facts(clip)["vehicles"]:

@@ -9,7 +9,7 @@ from stages.fuse.survey import Landmarks, Placed, Search, anchor
 from stages.scene import ObstacleSpec
 
 BIAS_M = np.array([0.6, -0.9])
-SEARCH = Search(search_m=3.0, kernel_m=0.2, min_support=10.0, distinct_m=1.0, max_runner_up=0.8, max_drift_m_s=0.1)
+SEARCH = Search(search_m=3.0, kernel_m=0.2, min_support=5.0, distinct_m=1.0, max_runner_up=0.8, max_drift_m_s=0.1)
 
 
 def street() -> list[ObstacleSpec]:
@@ -57,7 +57,7 @@ def test_the_bias_of_the_path_is_found_from_points_on_parked_cars_and_poles():
     assert found.applied
     np.testing.assert_allclose(found.at(np.array([4.0])), [BIAS_M], atol=0.05)
     np.testing.assert_allclose(found.drift_m_s, [0.0, 0.0], atol=0.015)  # the grid step is 0.01 m/s
-    assert found.landmarks >= 10 and found.support_points > 3 * found.support_at_zero
+    assert found.landmarks >= 10 and found.support > 3 * found.support_at_zero
 
 
 def test_a_bias_that_wanders_over_the_clip_is_followed():
@@ -89,6 +89,21 @@ def test_a_row_of_evenly_spaced_posts_is_ambiguous_along_the_row():
     xy, height = road_facing_points(posts[2:-2], 3, np.random.default_rng(2))
     found = anchor(Landmarks.of(posts), seen(xy, height), SEARCH)
     assert found.status.startswith("ambiguous") and found.runner_up_ratio > 0.8
+
+
+def test_one_corner_triangulated_many_times_does_not_outvote_several_landmarks():
+    """Six poles with two points each (on the face the street sees) say BIAS_M; twenty copies of
+    one corner of a parked car say an offset 1.2 m away. Counted point by point the corner would
+    win, 20 to 12; each landmark counts as the root of its points, so the poles do."""
+    poles = [ObstacleSpec(name=f"pole_{i}", position=(6.0, 12.0 * i, 0.0), size=(0.3, 0.3, 6.0), shape="cylinder") for i in range(6)]
+    car = ObstacleSpec(name="car", position=(-4.6, 30.0, 0.0), size=(4.7, 1.9, 1.5), yaw_deg=90.0)
+    face = 0.15 * np.array([[np.cos(a), np.sin(a)] for a in np.radians([140.0, 220.0])])
+    on_poles = np.vstack([(6.0, 12.0 * i) + face for i in range(6)])
+    corner = np.tile([[-3.65 + 1.2, 31.0]], (20, 1))  # the car's street face, seen 1.2 m further east
+    xy = np.vstack([on_poles + BIAS_M, corner])
+    placed = Placed(xy, np.full(len(xy), 1.0), xy[:, 1] / 10.0)
+    found = anchor(Landmarks.of(poles + [car]), placed, Search(**{**SEARCH.__dict__, "min_support": 3.0, "max_drift_m_s": 0.0}))
+    np.testing.assert_allclose(found.offset_m, BIAS_M, atol=0.05)
 
 
 def test_a_handful_of_points_is_too_weak_to_move_the_path():

@@ -98,7 +98,7 @@ def survey_figures(survey: dict) -> dict:
         "survey_status": survey["status"].split(":")[0],
         "survey_offset_m": float(np.hypot(*survey["offset_m"])),
         "survey_drift_m_s": float(np.hypot(*survey["drift_m_s"])),
-        "survey_support_points": survey["support_points"],
+        "survey_support": survey["support"],
         "survey_landmarks": survey["landmarks"],
         "survey_runner_up_ratio": survey["runner_up_ratio"],
     }

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Annotated, Literal
 
-from pydantic import Field, NonNegativeFloat, PositiveFloat, PositiveInt
+from pydantic import Field, NonNegativeFloat, NonNegativeInt, PositiveFloat, PositiveInt
 
 from stages.config import AcuteAngle, FieldProblem, Fraction, stage_config
 
@@ -92,24 +92,30 @@ class FuseConfig:
     (survey.py); off: the path keeps the GPS's own bias."""
     survey_kernel_m: PositiveFloat = 0.2
     """A point counts fully on an obstacle's outline and not at all this far off it. Measured on
-    the three sample clips (fused ATE against the truth): 0.1 m finds too few points (curvy_road
-    6.8), 0.3-0.4 m blurs intersection's peak (ATE 0.30 against 0.27 m at 0.2)."""
+    the three sample clips (fused ATE against the truth): 0.1 m finds too few points on
+    curvy_road's posts, 0.3-0.4 m blurs intersection's peak (ATE 0.30 against 0.27 m at 0.2)."""
     survey_search_sigmas: PositiveFloat = 3.0
     """The offset is searched within this many horizontal sigmas of one fix (UERE x HDOP): a
     2-D Gaussian lies within 3 sigmas 99% of the time. The path's own sigma_xy does not bound the
     bias: rear_end's 10 Hz fixes give 0.07 m against a 0.75 m bias."""
-    survey_min_support: PositiveFloat = 10.0
-    """Fewest points on the obstacles' surfaces (the peak's score) for the offset to be applied."""
+    survey_min_support: PositiveFloat = 5.0
+    """Least support (the peak's score: per obstacle, the root of its points' weights, summed)
+    for the offset to be applied: five obstacles with a point each, or fewer with more. The
+    sample clips' peaks hold 8.7 (curvy_road), 30 (rear_end) and 50 (intersection)."""
     survey_distinct_m: PositiveFloat = 1.0
     """An offset this far from the peak is a rival; it must score below survey_max_runner_up of it."""
     survey_max_drift_m_s: NonNegativeFloat = 0.05
-    """Fastest change of the offset searched (0: a constant offset). Measured against the truth
-    (ATE / distance at first contact / RPE 1 s, m): intersection 0.27 / 0.46 / 0.083 with a
-    constant offset, 0.13 / 0.12 / 0.090 at 0.05 m/s, 0.16 / 0.18 / 0.098 at 0.1 (the along-track
-    drift is the weakly seen one); rear_end 0.11 / 0.23 / 0.020, 0.10 / 0.19 / 0.024, 0.12 / 0.23 / 0.021."""
+    """Fastest change of the offset searched (0: a constant offset). Measured on intersection, the
+    one clip whose drift passes survey_drift_shuffles (ATE / distance at first contact / RPE 1 s
+    against the truth, m): 0.28 / 0.49 / 0.083 with a constant offset, 0.12 / 0.10 / 0.090 at
+    0.05 m/s, 0.16 / 0.18 / 0.098 at 0.1 (the along-track drift is the weakly seen one)."""
+    survey_drift_shuffles: NonNegativeInt = 19
+    """The drift is kept only when it fits the points better than it fits them with their times
+    shuffled, every one of this many times (19: a permutation test at p < 0.05; 0: always kept).
+    Kept always, rear_end's drift cost RPE 0.020 -> 0.025 m and curvy_road's 0.108 -> 0.144 m."""
     survey_max_runner_up: Fraction = 0.8
-    """Measured: the true offset's rivals scored 0.42 (rear_end) and 0.72 (intersection, parked
-    cars a car's width apart); curvy_road's thin posts leave a near tie, 0.94, not applied."""
+    """Measured: the true offset's rivals score 0.35 (rear_end), 0.59 (curvy_road) and 0.73
+    (intersection); a row of evenly spaced posts, a near tie, over 0.8 (tests/test_fuse_survey.py)."""
 
     def __post_init__(self):
         low, high = self.road_depression_deg
@@ -181,6 +187,6 @@ class FuseResult:
     sigma_xy_max_m: float
     survey: dict
     """Survey anchoring (survey.Anchor): status, offset_m (fused minus surveyed, east and north),
-    support_points, support_at_zero, landmarks, runner_up_ratio."""
+    support, support_at_zero, landmarks, runner_up_ratio."""
     wall_s: float
     warnings: list[str] = field(default_factory=list)

@@ -170,7 +170,7 @@ def anchor_to_survey(run: Run, prep: Prepared, fitted: Fit, out_t: np.ndarray, p
     obstacles = run.scene().obstacles if (run.root / Run.SCENE).exists() else []
     fix_sigma_m = fitted.solution.uere_m[0] * float(np.median(prep.gps.hdop))
     search = survey.Search(cfg.survey_search_sigmas * fix_sigma_m, cfg.survey_kernel_m, cfg.survey_min_support,
-                           cfg.survey_distinct_m, cfg.survey_max_runner_up, cfg.survey_max_drift_m_s)  # fmt: skip
+                           cfg.survey_distinct_m, cfg.survey_max_runner_up, cfg.survey_max_drift_m_s, cfg.survey_drift_shuffles)  # fmt: skip
     found = survey.survey_anchor(obstacles, prep.models, prep.inputs.rig, out_t, poses, search)
     if obstacles and prep.models and not found.applied:
         prep.warnings.append(f"survey anchoring not applied ({found.status}); the path keeps the GPS's bias")

@@ -18,7 +18,7 @@ well, e.g. a row of identical posts) is not applied, and the stats say why.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
@@ -94,6 +94,7 @@ class Search:
     distinct_m: float
     max_runner_up: float
     max_drift_m_s: float
+    drift_shuffles: int = 19
 
 
 @dataclass(frozen=True)
@@ -109,8 +110,9 @@ class Anchor:
     """How fast the offset changes over the clip (the bias wanders)."""
     reference_t_s: float = 0.0
     """The median time of the points near an obstacle, where the offset is best known."""
-    support_points: float = 0.0
-    """Score at the peak: points on a surface, each counting 1 on it and less off it."""
+    support: float = 0.0
+    """Score at the peak: per landmark, the root of its points' weights (1 on the outline, less
+    off it), summed."""
     support_at_zero: float = 0.0
     """The same score without the offset."""
     landmarks: int = 0
@@ -118,6 +120,10 @@ class Anchor:
     runner_up_ratio: float = 0.0
     """Best other local maximum of a constant offset farther than ``distinct_m`` from the peak,
     over the peak's score, both above the median score of the searched offsets."""
+    drift_gain: float = 0.0
+    """How much the drift raised the score ..."""
+    drift_null_gain: float = 0.0
+    """... and the most it raised it with the points' times shuffled (drift kept only above it)."""
 
     @property
     def applied(self) -> bool:
@@ -139,19 +145,28 @@ def candidate_pairs(landmarks: Landmarks, points: Placed, reach_m: float) -> tup
     return np.nonzero(tall & close)
 
 
+def landmark_indicator(landmark: np.ndarray, count: int) -> np.ndarray:
+    """(pairs, landmarks) float32 matrix: 1 where a pair is of that landmark."""
+    indicator = np.zeros((len(landmark), count), np.float32)
+    indicator[np.arange(len(landmark)), landmark] = 1.0
+    return indicator
+
+
 def scores(landmarks: Landmarks, points: Placed, pairs: tuple[np.ndarray, np.ndarray], offsets_m: np.ndarray,
            drifts_m_s: np.ndarray, reference_t_s: float, kernel_m: float) -> np.ndarray:
-    """Score of each candidate (offset, drift), (s, 2) each: the sum over points of
-    1 - (d / kernel)^2 (0 beyond), d the distance of the corrected point from its nearest
-    candidate outline (``pairs`` sorted by point, as np.nonzero gives them)."""
+    """Score of each candidate (offset, drift), (s, 2) each: over landmarks, the square root of
+    the sum over their points of 1 - (d / kernel)^2 (0 beyond), d the distance of the corrected
+    point from the landmark's outline. The root because points on one landmark are not
+    independent: KLT re-seeding triangulates one corner several times (curvy_road: five points
+    at one height of one pole carried a wrong offset to a near tie with the right one), and a
+    parked car's face is one constraint however many corners it has."""
     point, landmark = pairs
     rel = (points.xy[point] - landmarks.centre_xy[landmark]).astype(np.float32)
     dt = (points.t_s[point] - reference_t_s).astype(np.float32)
     corrected = rel[None] - offsets_m[:, None, :].astype(np.float32) - drifts_m_s[:, None, :].astype(np.float32) * dt[None, :, None]
     d = landmarks.outline_distance_m(corrected, landmark)  # (candidates, pairs)
     weight = np.clip(1 - (d / np.float32(kernel_m)) ** 2, 0, None)
-    first = np.flatnonzero(np.r_[True, point[1:] != point[:-1]])
-    return np.maximum.reduceat(weight, first, axis=1).sum(axis=1)  # each point counts once, on its best outline
+    return np.sqrt(weight @ landmark_indicator(landmark, len(landmarks))).sum(axis=1)
 
 
 def chunked_scores(landmarks, points, pairs, offsets_m, drifts_m_s, reference_t_s, kernel_m, chunk_elements=1_000_000):
@@ -203,7 +218,7 @@ def grid(radius: float, step: float, centre: np.ndarray = np.zeros(2)) -> np.nda
 def anchor(landmarks: Landmarks, points: Placed, search: Search) -> Anchor:
     """The offset and drift of the points from the landmarks' outlines: a constant offset within
     ``search_m`` on a grid of half the kernel (its rivals judge the peak), then offset and drift
-    together within one kernel of it and ``max_drift_m_s`` (:func:`best_candidate`)."""
+    together within one kernel of it and ``max_drift_m_s`` (:func:`refine`)."""
     if not len(landmarks):
         return Anchor("no obstacles")
     pairs = candidate_pairs(landmarks, points, search.search_m + search.kernel_m)
@@ -213,24 +228,49 @@ def anchor(landmarks: Landmarks, points: Placed, search: Search) -> Anchor:
     coarse = grid(search.search_m, kernel / 2)
     coarse_score = chunked_scores(landmarks, points, pairs, coarse, np.zeros_like(coarse), reference_t_s, kernel)
     peak = coarse[np.argmax(coarse_score)]
-    point, landmark = pairs
-    reach = 2.5 * kernel + search.max_drift_m_s * np.abs(points.t_s[point] - reference_t_s)  # the refinement's reach
-    near = landmarks.surface_distance_m(points.xy[point] - peak, landmark) <= reach
-    offset, drift, support = best_candidate(landmarks, points, (point[near], landmark[near]), peak, kernel,
-                                            search.max_drift_m_s, reference_t_s, kernel)  # fmt: skip
-    rivals = local_maxima(coarse_score) & (np.linalg.norm(coarse - offset, axis=1) > search.distinct_m)
+    offset, drift, support, gain, null_gain = refine(landmarks, points, pairs, peak, search, reference_t_s)
+    rivals = local_maxima(coarse_score) & (np.linalg.norm(coarse - peak, axis=1) > search.distinct_m)
     background = float(np.median(coarse_score))  # points near long walls score at most offsets
     runner_up = (coarse_score[rivals].max() - background) / (coarse_score.max() - background) if rivals.any() and coarse_score.max() > background else 0.0
     at_zero = float(scores(landmarks, points, pairs, np.zeros((1, 2)), np.zeros((1, 2)), reference_t_s, kernel)[0])
     status = (
-        f"weak: {support:.1f} points on the obstacles' surfaces (< {search.min_support:g})" if support < search.min_support
+        f"weak: support {support:.1f} on the obstacles' outlines (< {search.min_support:g})" if support < search.min_support
         else f"ambiguous: a separate peak over {search.distinct_m:g} m away scores {runner_up:.2f} of it (> {search.max_runner_up:g})"
         if runner_up > search.max_runner_up
         else "applied"
     )  # fmt: skip
     held = held_landmarks(landmarks, points, pairs, offset, drift, reference_t_s, kernel)
     return Anchor(status, (float(offset[0]), float(offset[1])), (float(drift[0]), float(drift[1])), reference_t_s,
-                  support, at_zero, held, float(runner_up))  # fmt: skip
+                  support, at_zero, held, float(runner_up), gain, null_gain)  # fmt: skip
+
+
+def refine(landmarks: Landmarks, points: Placed, pairs, peak: np.ndarray, search: Search, reference_t_s: float):
+    """Offset and drift around the constant peak (:func:`best_candidate`). The drift is kept only
+    when it raises the score by more than it does for the same points with their times shuffled,
+    every one of search.drift_shuffles times (a fixed seed; 19: p < 0.05): two free parameters
+    always raise a score, and on a weak fit they raise it as much whatever the times. Returns
+    offset, drift, score, the drift's gain and the best shuffled gain."""
+    point, landmark = pairs
+    kernel = search.kernel_m
+    reach = 2.5 * kernel + search.max_drift_m_s * np.abs(points.t_s[point] - reference_t_s)  # the refinement's reach
+    near = landmarks.surface_distance_m(points.xy[point] - peak, landmark) <= reach
+    pairs = (point[near], landmark[near])
+    offset, _, constant = best_candidate(landmarks, points, pairs, peak, kernel, 0.0, reference_t_s, kernel)
+    if search.max_drift_m_s == 0 or search.drift_shuffles == 0:
+        return offset, np.zeros(2), constant, 0.0, 0.0
+    def drift_gain(t_s: np.ndarray) -> float:  # on grids of 3 steps: the test is run many times
+        return best_candidate(landmarks, replace(points, t_s=t_s), pairs, peak, kernel, search.max_drift_m_s, reference_t_s, kernel, 3)[2] - constant
+
+    rng, seen = np.random.default_rng(0), np.unique(pairs[0])
+    gain, null_gain = drift_gain(points.t_s), -np.inf
+    for _ in range(search.drift_shuffles):
+        t_s = points.t_s.copy()
+        t_s[seen] = rng.permutation(t_s[seen])
+        null_gain = max(null_gain, drift_gain(t_s))
+    if gain <= null_gain:
+        return offset, np.zeros(2), constant, float(gain), float(null_gain)
+    moved, drift, drifting = best_candidate(landmarks, points, pairs, peak, kernel, search.max_drift_m_s, reference_t_s, kernel)
+    return moved, drift, drifting, float(gain), float(null_gain)
 
 
 def placed_points(models, rig, t_s: np.ndarray, world_from_vehicle: np.ndarray) -> Placed:
