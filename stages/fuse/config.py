@@ -186,7 +186,8 @@ class FuseResult:
     sigma_xy_median_m: float
     sigma_xy_max_m: float
     survey: dict
-    """Survey anchoring (survey.Anchor): status, offset_m (fused minus surveyed, east and north),
-    support, support_at_zero, landmarks, runner_up_ratio."""
+    """Survey anchoring (survey.Anchor): status, offset_m (fused minus surveyed, east and north, at
+    reference_t_s), drift_m_s, support, support_at_zero, landmarks, runner_up_ratio, drift_gain,
+    drift_null_gain."""
     wall_s: float
     warnings: list[str] = field(default_factory=list)

@@ -5,7 +5,8 @@ Order of work: each SfM model made metric and aligned to GPS (align.py: road-pla
 4-DoF Sim3, heading drift and apparent-slip noise removed, Doppler scale) -> time sync (if the
 clock is unknown, timesync.py) -> standstill detection (standstill.py) -> factor graph over
 nodes and steps (motion.py, gps_priors.py, graph.py) -> LM with GPS outlier rejection ->
-marginals -> fuse/trajectory.csv, .geojson, .gpx (export.py). Settings and the result: config.py.
+marginals -> the GPS bias read off the scene's surveyed obstacles and removed (survey.py) ->
+fuse/trajectory.csv, .geojson, .gpx (export.py). Settings and the result: config.py.
 """
 from __future__ import annotations
 

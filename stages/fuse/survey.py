@@ -1,20 +1,20 @@
 """Survey anchoring: the GPS bias that no part of a short clip observes, read off the scene's
-surveyed obstacles.
+surveyed obstacles (method notes and measurements: stages/fuse/README.md).
 
 A consumer receiver's error wanders over tens of seconds to minutes, so over a clip of seconds it
 is a nearly constant offset that the smoother cannot tell from the road: the fused path carries
 it whole (0.7-1.6 m on the sample clips). The scene's obstacles (posts, poles, parked cars) are
 surveyed in the scene's own frame, the frame the other vehicles' trajectories are given in. SfM
-points on their surfaces, placed through the fused trajectory, sit off those surfaces by the
-bias. The offset that puts most points back on a surface is the bias: a robust score (a truncated
-quadratic of each point's distance to the nearest surface of its height) searched on a grid
-within a few sigmas of the fused position, then refined on a finer one. Only geometry is used:
-the obstacles' footprints and heights, not their look.
+points on them, placed through the fused trajectory, sit off their outlines by the bias. The
+offset that puts the points back is the bias: a robust score (per obstacle, the root of the sum
+of a truncated quadratic of its points' distances to its outline) searched on a grid within a
+few sigmas of a fix, then refined with a drift, which a permutation test keeps or drops. Only
+geometry is used: the obstacles' footprints and heights, not their look.
 
-The fused trajectory is then translated by it; the fit is linear in the GPS fixes' offset, so
-this is the same path the graph gives for fixes with the bias removed. A search whose peak is
-weak (too few points on the surfaces) or not distinct (an offset far from it scores nearly as
-well, e.g. a row of identical posts) is not applied, and the stats say why.
+The fused trajectory is then translated by it, as the graph would place it on fixes with the
+bias removed (their robust weights aside). A search whose peak is weak or not distinct (a
+separate peak scores nearly as well, e.g. along a row of evenly spaced posts) is not applied,
+and the stats and a warning say why.
 """
 from __future__ import annotations
 
