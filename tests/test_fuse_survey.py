@@ -9,7 +9,7 @@ from stages.fuse.survey import Landmarks, Placed, Search, anchor
 from stages.scene import ObstacleSpec
 
 BIAS_M = np.array([0.6, -0.9])
-SEARCH = Search(search_m=3.0, kernel_m=0.2, min_support=5.0, distinct_m=1.0, max_runner_up=0.8, max_drift_m_s=0.1)
+SEARCH = Search(search_m=3.0, kernel_m=0.2, min_support=5.0, distinct_m=1.0, max_runner_up=0.8, max_drift_m_s=0.1, drift_shuffles=19)
 
 
 def street() -> list[ObstacleSpec]:

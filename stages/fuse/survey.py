@@ -34,7 +34,7 @@ footprint; an obstacle's surface counts from here up."""
 
 @dataclass(frozen=True)
 class Landmarks:
-    """Obstacle footprints as signed-distance primitives: boxes and upright cylinders."""
+    """Obstacle footprints, boxes and upright cylinders, and the distance to their outlines."""
 
     centre_xy: np.ndarray
     """(k, 2) ENU metres."""
@@ -94,7 +94,7 @@ class Search:
     distinct_m: float
     max_runner_up: float
     max_drift_m_s: float
-    drift_shuffles: int = 19
+    drift_shuffles: int
 
 
 @dataclass(frozen=True)
