@@ -92,8 +92,9 @@ class FuseConfig:
     (survey.py); off: the path keeps the GPS's own bias."""
     survey_kernel_m: PositiveFloat = 0.2
     """A point counts fully on an obstacle's outline and not at all this far off it. Measured on
-    the three sample clips (fused ATE against the truth): 0.1 m finds too few points on
-    curvy_road's posts, 0.3-0.4 m blurs intersection's peak (ATE 0.30 against 0.27 m at 0.2)."""
+    the three sample clips with a constant offset and a per-point score (fused ATE against the
+    truth): 0.1 m finds too few points on curvy_road's posts, 0.3-0.4 m blurs intersection's peak
+    (ATE 0.30 against 0.27 m at 0.2)."""
     survey_search_sigmas: PositiveFloat = 3.0
     """The offset is searched within this many horizontal sigmas of one fix (UERE x HDOP): a
     2-D Gaussian lies within 3 sigmas 99% of the time. The path's own sigma_xy does not bound the
@@ -108,7 +109,8 @@ class FuseConfig:
     """Fastest change of the offset searched (0: a constant offset). Measured on intersection, the
     one clip whose drift passes survey_drift_shuffles (ATE / distance at first contact / RPE 1 s
     against the truth, m): 0.28 / 0.49 / 0.083 with a constant offset, 0.12 / 0.10 / 0.090 at
-    0.05 m/s, 0.16 / 0.18 / 0.098 at 0.1 (the along-track drift is the weakly seen one)."""
+    0.05 m/s; at 0.1, 0.16 / 0.18 / 0.098 (with the earlier per-point score; the along-track
+    drift is the weakly seen one)."""
     survey_drift_shuffles: NonNegativeInt = 19
     """The drift is kept only when it fits the points better than it fits them with their times
     shuffled, every one of this many times (19: a permutation test at p < 0.05; 0: always kept).
