@@ -172,6 +172,24 @@ def test_cars_in_neighbouring_lanes_are_not_near_a_crash_but_nose_to_tail_they_a
         assert world.near_crash(data).tolist() == [near, near]
 
 
+def test_the_crash_watch_skips_the_steps_in_which_no_body_can_come_near():
+    """At MAX_CLOSING_M_S a gap of NEAR_CRASH_M + d metres needs d / (100 m/s x 10 ms) steps to
+    close (the capsules round the cars overhang each end by half a width)."""
+    from stages.simulate.world import LOOK_AHEAD_M, MAX_CLOSING_M_S, NEAR_CRASH_M
+
+    sedan = PRESETS["sedan"]
+    for spare_m in (0.5, 3.0, 50.0):
+        nose_to_tail_m = sedan.width_m + NEAR_CRASH_M + spare_m
+        paths = [DRIVES["sedan"], _ahead(DRIVES["sedan"], sedan.length_m + nose_to_tail_m)]
+        world = World([WorldVehicle(f"car{i}", sedan, reference_for(t, sedan, LeadIn(), DT_S)) for i, t in enumerate(paths)])
+        data = mujoco.MjData(world.model)
+        world.load_state(data, world.start_state([0.0, 0.0]))
+        near, clear_steps = world.crash_watch(data)
+        assert near.tolist() == [False, False]
+        expected = 1 + int(min(spare_m, LOOK_AHEAD_M) / (MAX_CLOSING_M_S * world.dt_s))
+        assert abs(clear_steps - expected) <= 1  # the shells' exact gap: their corners and the settled pose
+
+
 def _ahead(traj, x_m):
     return Trajectory(traj.t_s, traj.x + x_m, traj.y, traj.z, traj.yaw, traj.speed)
 

@@ -101,9 +101,9 @@ def _release(world: World, after_contact: AfterContact, released: np.ndarray, he
     torque[released] = -world.fleet.max_brake_nm.sum(axis=1)[released] if braking else 0.0
 
 
-def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int, memory: np.ndarray, yaw: np.ndarray) -> None:
-    """One control step of physics; vehicles in a crash contact are marked released."""
-    near = world.near_crash(data, yaw) if monitor.active else np.zeros(len(world), bool)
+def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int, memory: np.ndarray, near: np.ndarray) -> None:
+    """One control step of physics with the vehicles ``near`` a crash watched; vehicles in a
+    crash contact are marked released."""
     world.bumpers.harden(world.model, data, near)
     if not (near.any() or monitor.open):  # nothing can touch within the step: no need to watch
         mujoco.mj_step(world.model, data, nstep=world.nstep)
@@ -139,6 +139,7 @@ def rollout(
     parts = np.full((stop - first, 2, n, world.bumpers.slide_qpos.shape[1]), np.nan)  # crush, turn
     monitor = ContactMonitor(world)
     done, diverged = 0, False
+    near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
     for k in range(first, stop):
         s = fleet.state_array(data)
         if not np.isfinite(s[[X, SPEED]]).all():
@@ -152,7 +153,10 @@ def rollout(
         _release(world, after_contact, released, held_steer, memory, steer, torque, hold)
         fleet.apply(data, steer, torque, hold)
         world.set_collisions(k)
-        _physics(world, data, monitor, k, memory, s[3])
+        if k >= look_at:
+            near, clear_steps = world.crash_watch(data, s[3])
+            look_at = k + clear_steps
+        _physics(world, data, monitor, k, memory, near)
         row = log[done]
         row[:STEER] = s
         row[STEER], row[TORQUE], row[PENETRATION], row[RELEASED] = steer, torque, world.penetration_m(data), released

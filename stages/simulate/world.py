@@ -51,8 +51,14 @@ CRASH_PARTS = ("shell", "cabin", *bumpers.PART_NAMES)
 """A vehicle's geoms that collide with other vehicles and obstacles."""
 NEAR_CRASH_M = 1.0
 """Vehicles that come this close to another crash body have their bumpers' yield switched on
-(:mod:`bumpers`): checked every control step (10 ms), it is ahead of a closing speed of 100 m/s.
-Two cars side by side in neighbouring lanes (3.5 m apart) are not near."""
+(:mod:`bumpers`): checked every control step (10 ms), it is ahead of a closing speed of
+MAX_CLOSING_M_S. Two cars side by side in neighbouring lanes (3.5 m apart) are not near."""
+MAX_CLOSING_M_S = 100.0
+"""The fastest two crash bodies are taken to close on each other (360 km/h)."""
+LOOK_AHEAD_M = 10.0
+"""Bodies this much farther apart than NEAR_CRASH_M are not looked at again for the control
+steps they need to close it at MAX_CLOSING_M_S (10 at 10 ms): the look costs as much as a
+tenth of a 10-car step, and the steps skipped would all have found nothing near."""
 BRUTE_FORCE_VEHICLES = 200
 """Up to this many vehicles the nearness test takes every pair; beyond, a k-d tree's."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -155,7 +161,8 @@ class World:
         is_box = np.array([o.shape == "box" for o in self.obstacles], bool)
         self.capsule_radius_m = np.concatenate([preset_array(presets, "width_m") / 2, sizes.min(axis=1) / 2])
         self.half_segment_m = np.concatenate([preset_array(presets, "length_m") / 2, np.where(is_box, sizes.max(axis=1) / 2, 0.0)])
-        self.max_radius_m = float((self.half_segment_m + self.capsule_radius_m).max())
+        self.bounding_radius_m = self.half_segment_m + self.capsule_radius_m
+        self.max_radius_m = float(self.bounding_radius_m.max())
         self.crash_bits = self.model.geom_contype[self.crash_geoms].copy()
         self.crash_bodies = self.model.geom_bodyid[self.crash_geoms]
         """(n, len(CRASH_PARTS)): the body of each crash geom (a vehicle's shell and cabin share its chassis)."""
@@ -221,17 +228,23 @@ class World:
         self.bumpers.harden(self.model, data, self.near_crash(data))
 
     def near_crash(self, data: mujoco.MjData, yaw: np.ndarray | None = None) -> np.ndarray:
-        """Per vehicle, whether it comes within NEAR_CRASH_M of another vehicle or an obstacle:
-        bounding circles find the candidate pairs (every pair up to BRUTE_FORCE_VEHICLES
-        vehicles, a k-d tree beyond), capsules along each body's length decide (:func:`capsule_gap_m`).
-        ``yaw``: the vehicles' headings, if the caller has them."""
+        """Per vehicle, whether it comes within NEAR_CRASH_M of another vehicle or an obstacle."""
+        return self.crash_watch(data, yaw)[0]
+
+    def crash_watch(self, data: mujoco.MjData, yaw: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+        """Per vehicle, whether it comes within NEAR_CRASH_M of another vehicle or an obstacle,
+        and for how many control steps from this one on none can (closing at MAX_CLOSING_M_S, at
+        most LOOK_AHEAD_M's worth): a look in that time would find the same. Bounding circles find
+        the candidate pairs (every pair up to BRUTE_FORCE_VEHICLES vehicles, a k-d tree beyond),
+        capsules along each body's length decide (:func:`capsule_gap_m`). ``yaw``: the vehicles'
+        headings, if the caller has them."""
         if yaw is None:
             yaw = self.fleet.state_array(data)[3]
         heading = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)
         centres = data.qpos[self.fleet.pose_qpos[:, :2]] + self.body_offset_m[:, None] * heading
         points = np.concatenate([centres, self.obstacle_xy_m])
         axes = np.concatenate([heading, self.obstacle_axis]) * self.half_segment_m[:, None]
-        n, reach = len(self), NEAR_CRASH_M + 2 * self.max_radius_m
+        n, reach = len(self), NEAR_CRASH_M + LOOK_AHEAD_M + 2 * self.max_radius_m
         if n <= BRUTE_FORCE_VEHICLES:
             offsets = centres[:, None] - points[None]
             i, j = np.nonzero(np.einsum("ijk,ijk->ij", offsets, offsets) < reach**2)
@@ -239,13 +252,15 @@ class World:
         else:
             pairs = cKDTree(points).query_pairs(reach, output_type="ndarray")
             pairs = pairs[pairs[:, 0] < n]
-        if not len(pairs):
-            return np.zeros(n, bool)
         a, b = pairs[:, 0], pairs[:, 1]
-        gap = capsule_gap_m(points[a], axes[a], points[b], axes[b]) - self.capsule_radius_m[a] - self.capsule_radius_m[b]
+        gap = np.linalg.norm(points[a] - points[b], axis=1) - self.bounding_radius_m[a] - self.bounding_radius_m[b]
+        close = gap < NEAR_CRASH_M  # bounding circles this close: the capsules decide
+        a, b = a[close], b[close]
+        gap[close] = capsule_gap_m(points[a], axes[a], points[b], axes[b]) - self.capsule_radius_m[a] - self.capsule_radius_m[b]
         near = np.zeros(len(points), bool)
         near[pairs[gap < NEAR_CRASH_M].ravel()] = True
-        return near[:n]
+        spare_m = min(float(gap.min(initial=math.inf)) - NEAR_CRASH_M, LOOK_AHEAD_M)
+        return near[:n], 1 + max(int(spare_m / (MAX_CLOSING_M_S * self.dt_s)), 0)
 
     def crash_contacts(self, data: mujoco.MjData) -> np.ndarray:
         """Indices of the contacts of the last step between two different crash bodies."""
