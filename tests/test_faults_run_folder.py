@@ -403,6 +403,7 @@ def test_a_second_reenact_on_a_busy_run_folder_refuses(finished_run, cli):
         assert_clean_failure(cli("--quiet", "stage", "fuse", out), "in use by another reenact")
 
 
+@pytest.mark.slow  # 8-12 s: the fast lane's budget is 2 min
 def test_two_runs_at_once_on_one_folder_leave_one_complete_result(make_clip, tmp_path):
     clip = make_clip(video=False, gps_t_s=LONG_DRIVE_S)
     out = tmp_path / "shared"
@@ -447,6 +448,7 @@ def run_in(copy: Path, *args) -> subprocess.CompletedProcess:
     )  # fmt: skip
 
 
+@pytest.mark.slow  # 8-12 s: the fast lane's budget is 2 min
 def test_an_edit_to_a_shared_module_reruns_the_stages_that_import_it(project_copy, make_clip, tmp_path):
     clip, out = make_clip(), tmp_path / "run"
     args = ("run", clip, "--out", out, "--until", "ingest")

@@ -94,6 +94,7 @@ def cold_and_warm(tmp_path, **settings):
     return searched, served
 
 
+@pytest.mark.slow  # 8-12 s: the fast lane's budget is 2 min
 def test_a_second_run_is_served_by_the_library_the_first_one_filled(tmp_path):
     searched, served = cold_and_warm(tmp_path, rollouts_per_segment=6)
     assert sum(r.rollouts for r in served) < sum(r.rollouts for r in searched)
@@ -130,6 +131,7 @@ def test_on_the_stress_set_the_optimiser_halves_the_servos_worst_deviation_and_n
 
 
 # -- the stage -------------------------------------------------------------------------------------
+@pytest.mark.slow  # 8-12 s: the fast lane's budget is 2 min
 def test_the_stage_writes_its_segments_and_records_the_library_it_read(cli, tmp_path, monkeypatch):
     """A lane change at 60 km/h, beyond a sedan's usable grip: segments.json says which segments
     were searched; run.json records the library's file and revision; a library grown since is a
