@@ -24,6 +24,7 @@ ground), x forward, y left, z up.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -84,10 +85,12 @@ class BodyMesh:
     crush_depth_m: float
 
 
+@lru_cache(maxsize=32)
 def car_mesh(
     preset: VehiclePreset, crush_depth_m: float = CRUSH_DEPTH_M, sections: int = 112, ring: int = 64
 ) -> BodyMesh:
     """The body of ``preset`` as a closed mesh of ``sections * ring + 2`` vertices, with weights.
+    Made once per process and preset (0.25 s; its arrays are read-only, so it can be shared).
 
     It spans x from ``-rear_overhang_m`` to ``wheelbase_m + front_overhang_m``, y over
     ``width_m`` and z from ``CLEARANCE_OF_WHEEL * wheel_radius_m`` to ``height_m``.
@@ -231,9 +234,10 @@ def _inside_rounded_box(u, z, half_w, bottom, top):
     return outside <= rho
 
 
-def _ray_exit(inside, centre, cos, sin, reach: float, steps: int = 30) -> np.ndarray:
+def _ray_exit(inside, centre, cos, sin, reach: float, steps: int = 20) -> np.ndarray:
     """Distance along each ray from (0, centre) in direction (cos, sin) at which the convex region
-    ``inside(u, z)`` ends, by bisection; 0 where the ray's origin is outside it."""
+    ``inside(u, z)`` ends, by bisection; 0 where the ray's origin is outside it. Twenty halvings
+    of a reach of ~3 m place it within 3 micrometres."""
     shape = np.broadcast_shapes(centre.shape, cos.shape)
     lo, hi = np.zeros(shape), np.full(shape, reach)
     for _ in range(steps):

@@ -45,11 +45,9 @@ def deformed_vertices(
 def write_meshes(folder: Path, vehicles: dict[str, tuple[VehiclePreset, np.ndarray, np.ndarray]], skinning: Skinning) -> list[Path]:
     """``folder/<vehicle>.glb`` for each ``name -> (preset, final crush, final turn)``: its body at the end."""
     folder.mkdir(parents=True, exist_ok=True)
-    written, meshes = [], {}
+    written = []
     for name, (preset, crush_m, turn_rad) in vehicles.items():
-        if preset not in meshes:
-            meshes[preset] = car_mesh(preset)
-        mesh = meshes[preset]
+        mesh = car_mesh(preset)
         vertices = deformed_vertices(mesh, preset, crush_m, turn_rad, skinning)
         written.append(export_glb(folder / f"{plain_name(name)}.glb", vertices, mesh.faces))
     return written
