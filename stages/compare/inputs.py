@@ -29,6 +29,7 @@ class SimVehicle:
     t_s: np.ndarray
     xyz: np.ndarray
     yaw: np.ndarray
+    """Unwrapped (continuous through +-pi), so that it interpolates."""
     speed: np.ndarray
     steer: np.ndarray
     torque: np.ndarray
@@ -41,7 +42,7 @@ class SimVehicle:
     def world_from_vehicle(self, t_s: np.ndarray) -> np.ndarray:
         """Poses at ``t_s`` (NaN outside the simulated span: a vehicle is not extrapolated)."""
         xyz = np.column_stack([np.interp(t_s, self.t_s, c, left=np.nan, right=np.nan) for c in self.xyz.T])
-        yaw = np.interp(t_s, self.t_s, np.unwrap(self.yaw), left=np.nan, right=np.nan)
+        yaw = np.interp(t_s, self.t_s, self.yaw, left=np.nan, right=np.nan)
         return geometry.pose(geometry.rotation_z(yaw), xyz)
 
     def box_corners(self) -> np.ndarray:
@@ -132,7 +133,7 @@ def _vehicles(run: Run, enu: EnuFrame) -> tuple[tuple[SimVehicle, ...], str]:
         preset = vehicle_preset(spec.preset if spec else "sedan", spec.overrides if spec else None, run.root / Run.SCENE, name)
         target = read_trajectory(spec.trajectory, enu) if spec is not None and spec.trajectory is not None and name != scene.ego.name else None
         col = {k: table[k][rows] for k in ("t_s", "x", "y", "z", "yaw", "speed", "steer", "torque")}
-        vehicles.append(SimVehicle(name, preset, col["t_s"], np.column_stack([col["x"], col["y"], col["z"]]), col["yaw"],
+        vehicles.append(SimVehicle(name, preset, col["t_s"], np.column_stack([col["x"], col["y"], col["z"]]), np.unwrap(col["yaw"]),
                                    col["speed"], col["steer"], col["torque"], target, *_bumpers(parts, name, col["t_s"])))  # fmt: skip
     return tuple(vehicles), scene.ego.name
 
