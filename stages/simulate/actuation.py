@@ -133,7 +133,8 @@ class Actuation:
         hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
         force_n = self.grip_limited_force_n(force_n, speed_m_s, steer, governor_share)
         torque = clamp(force_n * self.wheel_radius_m, -self.max_brake_nm, self.max_drive_nm)
-        return Commands(steer, np.where(hold, 0.0, torque), hold)
+        torque[hold] = 0.0
+        return Commands(steer, torque, hold)
 
 
 class GroupController:

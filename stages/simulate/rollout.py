@@ -82,11 +82,15 @@ class Rollout:
     """The contact events (``simulate/collisions.json`` entries, see :mod:`contacts`)."""
 
 
-def _groups(world: World, controllers: Sequence[Controller]) -> list[tuple[Controller, np.ndarray]]:
+def _groups(world: World, controllers: Sequence[Controller]) -> list[tuple[Controller, np.ndarray | slice]]:
+    """Each controller with the indices of its vehicles; a slice of all when one drives them all
+    in order, so that its states and memory are views, not copies, at every step."""
     groups = [(c, np.asarray(c.vehicles, dtype=int)) for c in controllers]
     driven = np.sort(np.concatenate([idx for _, idx in groups])) if groups else np.array([], int)
     if not np.array_equal(driven, np.arange(len(world))):
         raise ValueError(f"the controllers drive vehicles {driven.tolist()}; every one of 0..{len(world) - 1} once")
+    if len(groups) == 1 and np.array_equal(groups[0][1], driven):
+        return [(groups[0][0], slice(None))]
     return groups
 
 

@@ -264,11 +264,11 @@ def ackermann_angles(steer_rad, wheelbase_m, track_m) -> tuple[np.ndarray, np.nd
 
     Element-wise over arrays (one entry a vehicle) or on scalars.
     """
-    straight = np.abs(steer_rad) < 1e-9
-    turn_radius = wheelbase_m / np.tan(np.where(straight, 1.0, steer_rad))  # signed: > 0 turning left
-    left = np.arctan(wheelbase_m / (turn_radius - track_m / 2))
-    right = np.arctan(wheelbase_m / (turn_radius + track_m / 2))
-    return np.where(straight, 0.0, left), np.where(straight, 0.0, right)
+    # the turn radius R = L / tan(steer) (signed, > 0 turning left) and atan(L / (R -+ T/2)),
+    # multiplied through by tan(steer) so that driving straight needs no case of its own
+    slope = np.tan(steer_rad)
+    half_track_slope = track_m / 2 * slope
+    return np.arctan(wheelbase_m * slope / (wheelbase_m - half_track_slope)), np.arctan(wheelbase_m * slope / (wheelbase_m + half_track_slope))
 
 
 def max_bicycle_steer_rad(p: VehiclePreset) -> float:
@@ -369,17 +369,17 @@ class Fleet:
         normal force x friction x radius, so it keeps rolling; locked brakes apply what is asked.
         The brake is a model parameter, so every control step sets it anew before stepping.
         """
-        left, right = ackermann_angles(steer_rad, self.wheelbase_m, self.track_m)
-        data.ctrl[self.steer_act[:, 0]] = left
-        data.ctrl[self.steer_act[:, 1]] = right
-        hold = np.reshape(hold, (-1, 1))
-        drive = np.where(hold[:, 0], 0.0, np.minimum(np.maximum(wheel_torque_nm, 0.0) / DRIVEN_WHEELS, self.max_drive_nm))
-        asked = np.reshape(np.maximum(-np.asarray(wheel_torque_nm), 0.0), (-1, 1)) * self.brake_shares
-        brake = np.minimum(asked, self.max_brake_nm)
+        ctrl = data.ctrl
+        ctrl[self.steer_act.T] = ackermann_angles(steer_rad, self.wheelbase_m, self.track_m)
+        torque = np.asarray(wheel_torque_nm, float).reshape(-1, 1)
+        hold = np.asarray(hold).reshape(-1, 1)
+        drive = np.minimum(np.maximum(torque, 0.0) / DRIVEN_WHEELS, self.max_drive_nm[:, None])
+        drive[hold[:, 0]] = 0.0
+        ctrl[self.drive_act] = drive
+        brake = np.minimum(np.maximum(-torque, 0.0) * self.brake_shares, self.max_brake_nm)
         if self.abs:
             brake = np.minimum(brake, self.abs_torque_per_load_m[:, None] * self.wheel_loads_n(data))
-        brake = np.where(hold, self.max_brake_nm, brake)
-        data.ctrl[self.drive_act] = np.reshape(drive, (-1, 1))
+        np.copyto(brake, self.max_brake_nm, where=hold)
         self.model.dof_frictionloss[self.spin_dofs] = self.rolling_resistance_nm[:, None] + brake
 
 

@@ -170,6 +170,8 @@ class World:
         self.collides_from_step = np.ceil(np.maximum(input_t0_s - self.t0_s, 0.0) / self.dt_s - 1e-9).astype(int)
         """Per vehicle, the first control step at which its crash geoms collide."""
         self.collides: np.ndarray | None = None
+        self.collisions_hold = (0, 0)
+        """The control steps ``[from, until)`` over which ``collides`` stays as set (none yet)."""
         """Per vehicle, whether its crash geoms collide as the model is now set (None: as compiled)."""
 
     def __len__(self) -> int:
@@ -201,8 +203,13 @@ class World:
 
         A model parameter, like the brakes: every rollout sets it from its clock before stepping.
         """
-        started = k >= self.collides_from_step
-        if np.array_equal(started, self.collides):  # as set: once per control step, keep it cheap
+        if self.collisions_hold[0] <= k < self.collisions_hold[1]:  # as set: once per control step, keep it cheap
+            return
+        steps = self.collides_from_step
+        started = k >= steps
+        # they hold from the last start at or before k to the next one after it
+        self.collisions_hold = (int(steps[started].max(initial=np.iinfo(int).min)), int(steps[~started].min(initial=np.iinfo(int).max)))
+        if np.array_equal(started, self.collides):
             return
         self.collides = started
         bits = np.where(started[:, None], self.crash_bits, 0)
