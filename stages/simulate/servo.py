@@ -113,15 +113,16 @@ class PDServo(GroupController):
         c, sn = np.cos(s.yaw), np.sin(s.yaw)
         ux = front_tx - (s.x + self.wheelbase_m * c)
         uy = front_ty - (s.y + self.wheelbase_m * sn)
-        # eq. 2's angle theta = arccos(u . d_fw / |u|), negative where D = d_up . (u x d_fw) > 0
-        # (the target to the right): the signed angle from d_fw to u, as one atan2
-        theta = np.arctan2(c * uy - sn * ux, c * ux + sn * uy)
+        turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
+        norm = np.hypot(ux, uy)
+        cos_theta = clamp((ux * c + uy * sn) / np.where(norm > 0, norm, 1.0), -1.0, 1.0)
+        theta = np.where(norm > 0, np.arccos(cos_theta), 0.0)
         # cross-track error of the reference point, > 0 when the input lies left of the car
         cross = -(ref_x - s.x) * ref_sin + (ref_y - s.y) * ref_cos
         limit = self.g.cross_track_limit_m_s
         memory[CROSS_TRACK_SLOT] = clamp(memory[CROSS_TRACK_SLOT] + cross * self.dt_s, -limit, limit)
         trim = self.g.cross_track_gain_rad_m_s * memory[CROSS_TRACK_SLOT]
-        return theta - chord_bias + trim
+        return np.where(turn_direction > 0, -theta, theta) - chord_bias + trim
 
     def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
         """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""

@@ -264,11 +264,11 @@ def ackermann_angles(steer_rad, wheelbase_m, track_m) -> tuple[np.ndarray, np.nd
 
     Element-wise over arrays (one entry a vehicle) or on scalars.
     """
-    # the turn radius R = L / tan(steer) (signed, > 0 turning left) and atan(L / (R -+ T/2)),
-    # multiplied through by tan(steer) so that driving straight needs no case of its own
-    slope = np.tan(steer_rad)
-    half_track_slope = track_m / 2 * slope
-    return np.arctan(wheelbase_m * slope / (wheelbase_m - half_track_slope)), np.arctan(wheelbase_m * slope / (wheelbase_m + half_track_slope))
+    straight = np.abs(steer_rad) < 1e-9
+    turn_radius = wheelbase_m / np.tan(np.where(straight, 1.0, steer_rad))  # signed: > 0 turning left
+    left = np.arctan(wheelbase_m / (turn_radius - track_m / 2))
+    right = np.arctan(wheelbase_m / (turn_radius + track_m / 2))
+    return np.where(straight, 0.0, left), np.where(straight, 0.0, right)
 
 
 def max_bicycle_steer_rad(p: VehiclePreset) -> float:
