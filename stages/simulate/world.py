@@ -170,9 +170,9 @@ class World:
         self.collides_from_step = np.ceil(np.maximum(input_t0_s - self.t0_s, 0.0) / self.dt_s - 1e-9).astype(int)
         """Per vehicle, the first control step at which its crash geoms collide."""
         self.collides: np.ndarray | None = None
+        """Per vehicle, whether its crash geoms collide as the model is now set (None: as compiled)."""
         self.collisions_hold = (0, 0)
         """The control steps ``[from, until)`` over which ``collides`` stays as set (none yet)."""
-        """Per vehicle, whether its crash geoms collide as the model is now set (None: as compiled)."""
 
     def __len__(self) -> int:
         return len(self.vehicles)
