@@ -57,8 +57,9 @@ MAX_CLOSING_M_S = 100.0
 """The fastest two crash bodies are taken to close on each other (360 km/h)."""
 LOOK_AHEAD_M = 10.0
 """Bodies this much farther apart than NEAR_CRASH_M are not looked at again for the control
-steps they need to close it at MAX_CLOSING_M_S (10 at 10 ms): the look costs as much as a
-tenth of a 10-car step, and the steps skipped would all have found nothing near."""
+steps they need to close it at MAX_CLOSING_M_S (10 at 10 ms): a look costs an eighth of a
+10-car control step's physics (0.1 of 0.78 ms), and the steps skipped would all have found
+nothing near."""
 BRUTE_FORCE_VEHICLES = 200
 """Up to this many vehicles the nearness test takes every pair; beyond, a k-d tree's."""
 STATE_SPEC = mujoco.mjtState.mjSTATE_INTEGRATION
