@@ -210,9 +210,7 @@ class World:
         started = k >= steps
         # they hold from the last start at or before k to the next one after it
         self.collisions_hold = (int(steps[started].max(initial=np.iinfo(int).min)), int(steps[~started].min(initial=np.iinfo(int).max)))
-        if np.array_equal(started, self.collides):
-            return
-        self.collides = started
+        self.collides = started  # a new span is a new set of started vehicles: the bits change
         bits = np.where(started[:, None], self.crash_bits, 0)
         self.model.geom_contype[self.crash_geoms] = bits
         self.model.geom_conaffinity[self.crash_geoms] = bits
