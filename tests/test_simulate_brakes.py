@@ -7,11 +7,12 @@ import pytest
 
 from conftest import SAMPLE_VIDEOS
 from pipeline.evaluation.ground_truth import vehicle_truth
+from stages.simulate.fleet import Fleet
 from stages.simulate.ground import Ground
 from stages.simulate.presets import PRESETS
 from stages.simulate.simulation import simulate_vehicle
 from stages.simulate.stage import SimulateConfig
-from stages.simulate.vehicle import GRAVITY_M_S2, Fleet, world_mjcf
+from stages.simulate.vehicle import GRAVITY_M_S2, world_mjcf
 
 SEDAN = PRESETS["sedan"]
 MU_G = SEDAN.tyre_friction * GRAVITY_M_S2

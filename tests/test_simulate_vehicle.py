@@ -5,9 +5,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from stages.simulate.fleet import Fleet, ackermann_angles
 from stages.simulate.ground import Ground
 from stages.simulate.presets import PRESETS, vehicle_preset
-from stages.simulate.vehicle import Fleet, ackermann_angles, world_mjcf
+from stages.simulate.vehicle import world_mjcf
 
 SEDAN = PRESETS["sedan"]
 

@@ -7,6 +7,7 @@ import pytest
 
 from stages.scene import ObstacleSpec
 from stages.simulate import synthetic
+from stages.simulate.fleet import VehicleStates
 from stages.simulate.leadin import LeadIn
 from stages.simulate.metrics import errors_against
 from stages.simulate.presets import PRESETS
@@ -14,7 +15,7 @@ from stages.simulate.rollout import rollout
 from stages.simulate.servo import PDServo
 from stages.simulate.simulation import reference_for
 from stages.simulate.stanley import Stanley
-from stages.simulate.vehicle import SHELL_BITS, VehicleStates
+from stages.simulate.vehicle import SHELL_BITS
 from stages.simulate.world import (
     DEFAULT_CONTROL_RATE_HZ,
     DEFAULT_TIMESTEP_S,

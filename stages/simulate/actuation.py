@@ -22,13 +22,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+from stages.simulate.compiled import compiled
 from stages.simulate.feasibility import USABLE_GRIP
 from stages.simulate.presets import VehiclePreset, preset_array
 from stages.simulate.reference import Reference
 from stages.simulate.vehicle import (
     DRIVEN_WHEELS,
     GRAVITY_M_S2,
-    VehicleStates,
     effective_mass_kg,
     max_bicycle_steer_rad,
     max_brake_torques_nm,
@@ -45,6 +45,7 @@ STEER_SLOT = 0
 """The row of a controller's memory that holds the rate-limited steering angle."""
 
 
+@compiled
 def clamp(value, low, high):
     """``value`` limited to ``[low, high]``, element-wise."""
     return np.minimum(np.maximum(value, low), high)
@@ -78,13 +79,14 @@ def standstill(ref: Reference, lookahead_s: float) -> np.ndarray:
     return stopped & stopped[ref.index_after(max(lookahead_s, ref.dt_s))]
 
 
-def along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, s: VehicleStates) -> np.ndarray:
-    """How far the time-synchronised reference point lies ahead of the car along the reference.
+@compiled
+def along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, x, y) -> np.ndarray:
+    """How far the time-synchronised reference point lies ahead of the car at ``x, y`` along the reference.
 
     Measured along the reference's heading (not the car's), so a car that has slid off and
     points elsewhere still knows whether it is behind or ahead, and catches up.
     """
-    return (ref_x - s.x) * ref_cos + (ref_y - s.y) * ref_sin
+    return (ref_x - x) * ref_cos + (ref_y - y) * ref_sin
 
 
 def governor_share(ref: Reference) -> np.ndarray:
@@ -109,7 +111,7 @@ class Actuation:
     def grip_steer_rad(self, speed_m_s: np.ndarray) -> np.ndarray:
         """The steering angle whose curve the tyres' full grip carries at ``speed_m_s``: turning
         further only scrubs the front tyres (and a pursuit that does so at speed slides the car)."""
-        return np.arctan(self.wheelbase_m * self.full_grip_m_s2 / np.maximum(np.abs(speed_m_s), 1.0) ** 2)
+        return grip_steer_rad(self.wheelbase_m, self.full_grip_m_s2, speed_m_s)
 
     def grip_limited_force_n(
         self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, share: np.ndarray | float = 1.0
@@ -117,24 +119,48 @@ class Actuation:
         """``force_n``, or a braking force where a car is too fast for the curve it steers (its
         usable grip times ``share``: above 1 the governor lets the car run wide instead)."""
         grip_m_s2 = self.grip_m_s2 * share
-        curvature = np.abs(np.tan(steer_rad)) / self.wheelbase_m
-        over = curvature * speed_m_s**2 > grip_m_s2
-        if not over.any():
-            return force_n
-        limit_m_s = np.sqrt(grip_m_s2 / np.where(over, curvature, 1.0))
-        return np.where(over, np.minimum(force_n, self.mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s)), force_n)
+        return grip_limited_force_n(self.wheelbase_m, grip_m_s2, self.mass_kg, force_n, speed_m_s, steer_rad)
 
     def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray, governor_share=1.0) -> Commands:
         """The commands within the limits; the steering angle reached is written to ``memory[STEER_SLOT]``."""
-        limit = np.minimum(self.max_steer_rad, self.grip_steer_rad(speed_m_s))
-        step = clamp(steer_rad - memory[STEER_SLOT], -self.max_steer_step_rad, self.max_steer_step_rad)
-        steer = clamp(memory[STEER_SLOT] + step, -limit, limit)
-        memory[STEER_SLOT] = steer
-        hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
-        force_n = self.grip_limited_force_n(force_n, speed_m_s, steer, governor_share)
-        torque = clamp(force_n * self.wheel_radius_m, -self.max_brake_nm, self.max_drive_nm)
-        torque[hold] = 0.0
-        return Commands(steer, torque, hold)
+        return Commands(*limited_commands(
+            steer_rad, force_n, hold_requested, speed_m_s, memory[STEER_SLOT], self.grip_m_s2 * governor_share,
+            self.max_steer_rad, self.max_steer_step_rad, self.wheelbase_m, self.full_grip_m_s2, self.mass_kg,
+            self.wheel_radius_m, self.max_brake_nm, self.max_drive_nm,
+        ))  # fmt: skip
+
+
+@compiled
+def grip_steer_rad(wheelbase_m, full_grip_m_s2, speed_m_s):
+    """:meth:`Actuation.grip_steer_rad` on the preset values."""
+    return np.arctan(wheelbase_m * full_grip_m_s2 / np.maximum(np.abs(speed_m_s), 1.0) ** 2)
+
+
+@compiled
+def grip_limited_force_n(wheelbase_m, grip_m_s2, mass_kg, force_n, speed_m_s, steer_rad):
+    """:meth:`Actuation.grip_limited_force_n` on the preset values, ``grip_m_s2`` the governor's."""
+    curvature = np.abs(np.tan(steer_rad)) / wheelbase_m
+    over = curvature * speed_m_s**2 > grip_m_s2
+    if not over.any():
+        return force_n
+    limit_m_s = np.sqrt(grip_m_s2 / np.where(over, curvature, 1.0))
+    return np.where(over, np.minimum(force_n, mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s)), force_n)
+
+
+@compiled
+def limited_commands(steer_rad, force_n, hold_requested, speed_m_s, steer_memory, grip_m_s2, max_steer_rad,
+                     max_steer_step_rad, wheelbase_m, full_grip_m_s2, mass_kg, wheel_radius_m, max_brake_nm,
+                     max_drive_nm):
+    """:meth:`Actuation.command` on the preset values (``steer_memory`` updated in place)."""
+    limit = np.minimum(max_steer_rad, grip_steer_rad(wheelbase_m, full_grip_m_s2, speed_m_s))
+    step = clamp(steer_rad - steer_memory, -max_steer_step_rad, max_steer_step_rad)
+    steer = clamp(steer_memory + step, -limit, limit)
+    steer_memory[:] = steer
+    hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
+    force_n = grip_limited_force_n(wheelbase_m, grip_m_s2, mass_kg, force_n, speed_m_s, steer)
+    torque = clamp(force_n * wheel_radius_m, -max_brake_nm, max_drive_nm)
+    torque[hold] = 0.0
+    return steer, torque, hold
 
 
 class GroupController:

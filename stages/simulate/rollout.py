@@ -25,7 +25,7 @@ import numpy as np
 
 from stages.simulate.actuation import STEER_SLOT, Commands
 from stages.simulate.contacts import ContactMonitor
-from stages.simulate.vehicle import VehicleStates
+from stages.simulate.fleet import VehicleStates
 from stages.simulate.world import RELEASED_SLOT, World
 from stages.trajectory import Trajectory
 

@@ -43,7 +43,8 @@ from pydantic import NonNegativeFloat, PositiveFloat
 from stages.config import stage_config
 from stages.geometry import wrap_angle
 from stages.simulate.actuation import Commands, GroupController, along_track_error_m, clamp, feedforward_force_n
-from stages.simulate.vehicle import VehicleStates
+from stages.simulate.compiled import compiled
+from stages.simulate.fleet import VehicleStates
 from stages.simulate.world import World, WorldVehicle
 
 TIMING_SLOT, CROSS_TRACK_SLOT = 1, 2
@@ -94,35 +95,18 @@ class PDServo(GroupController):
     def drive_force_n(self, k: int, s: VehicleStates, memory: np.ndarray) -> np.ndarray:
         """Eq. 1 with damping, feed-forward and the timing integral (see the module docstring)."""
         g = self.g
-        ref_x, ref_y, ref_v, c, sn, target_x, target_y, _, _, _, accel_travel_m, feedforward = self.table[k]
-        to_target = (target_x - s.x) * c + (target_y - s.y) * sn
-        e_look = to_target - s.speed * self.lookahead_s - accel_travel_m
-        e_now = along_track_error_m(ref_x, ref_y, c, sn, s)
-        limit = g.timing_limit_m_s
-        memory[TIMING_SLOT] = clamp(memory[TIMING_SLOT] + e_now * self.dt_s, -limit, limit)
-        feedback = (
-            g.position_gain_1_s2 * e_look
-            + g.damping_gain_1_s * (ref_v - s.speed)
-            + g.timing_gain_1_s3 * memory[TIMING_SLOT]
-        )
-        return feedforward + self.mass_kg * feedback
+        return eq1_drive_force_n(
+            self.table[k], s.x, s.y, s.speed, memory[TIMING_SLOT], self.mass_kg, self.lookahead_s, self.dt_s,
+            g.position_gain_1_s2, g.damping_gain_1_s, g.timing_gain_1_s3, g.timing_limit_m_s,
+        )  # fmt: skip
 
     def steer_rad(self, k: int, s: VehicleStates, memory: np.ndarray) -> np.ndarray:
         """Eq. 2 towards the front-axle target, less the reference's own chord angle, plus the trim."""
-        ref_x, ref_y, _, ref_cos, ref_sin, _, _, front_tx, front_ty, chord_bias, _, _ = self.table[k]
-        c, sn = np.cos(s.yaw), np.sin(s.yaw)
-        ux = front_tx - (s.x + self.wheelbase_m * c)
-        uy = front_ty - (s.y + self.wheelbase_m * sn)
-        turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
-        norm = np.hypot(ux, uy)
-        cos_theta = clamp((ux * c + uy * sn) / np.where(norm > 0, norm, 1.0), -1.0, 1.0)
-        theta = np.where(norm > 0, np.arccos(cos_theta), 0.0)
-        # cross-track error of the reference point, > 0 when the input lies left of the car
-        cross = -(ref_x - s.x) * ref_sin + (ref_y - s.y) * ref_cos
-        limit = self.g.cross_track_limit_m_s
-        memory[CROSS_TRACK_SLOT] = clamp(memory[CROSS_TRACK_SLOT] + cross * self.dt_s, -limit, limit)
-        trim = self.g.cross_track_gain_rad_m_s * memory[CROSS_TRACK_SLOT]
-        return np.where(turn_direction > 0, -theta, theta) - chord_bias + trim
+        g = self.g
+        return eq2_steer_rad(
+            self.table[k], s.x, s.y, s.yaw, memory[CROSS_TRACK_SLOT], self.wheelbase_m, self.dt_s,
+            g.cross_track_gain_rad_m_s, g.cross_track_limit_m_s,
+        )  # fmt: skip
 
     def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
         """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""
@@ -130,3 +114,37 @@ class PDServo(GroupController):
         memory[TIMING_SLOT] = np.where(hold, 0.0, memory[TIMING_SLOT])
         steer_rad, force_n = self.steer_rad(k, s, memory), self.drive_force_n(k, s, memory)
         return self.actuation.command(steer_rad, force_n, hold, s.speed, memory, self.governor_share[k])
+
+
+@compiled
+def eq1_drive_force_n(row, x, y, speed, timing_memory, mass_kg, lookahead_s, dt_s, position_gain_1_s2,
+                      damping_gain_1_s, timing_gain_1_s3, timing_limit_m_s):
+    """:meth:`PDServo.drive_force_n` on the step's ``row`` of the table (``timing_memory`` updated in place)."""
+    ref_x, ref_y, ref_v, c, sn, target_x, target_y = row[0], row[1], row[2], row[3], row[4], row[5], row[6]
+    accel_travel_m, feedforward = row[10], row[11]
+    to_target = (target_x - x) * c + (target_y - y) * sn
+    e_look = to_target - speed * lookahead_s - accel_travel_m
+    e_now = along_track_error_m(ref_x, ref_y, c, sn, x, y)
+    timing_memory[:] = clamp(timing_memory + e_now * dt_s, -timing_limit_m_s, timing_limit_m_s)
+    feedback = position_gain_1_s2 * e_look + damping_gain_1_s * (ref_v - speed) + timing_gain_1_s3 * timing_memory
+    return feedforward + mass_kg * feedback
+
+
+@compiled
+def eq2_steer_rad(row, x, y, yaw, cross_track_memory, wheelbase_m, dt_s, cross_track_gain_rad_m_s,
+                  cross_track_limit_m_s):
+    """:meth:`PDServo.steer_rad` on the step's ``row`` of the table (``cross_track_memory`` updated in place)."""
+    ref_x, ref_y, ref_cos, ref_sin = row[0], row[1], row[3], row[4]
+    front_tx, front_ty, chord_bias = row[7], row[8], row[9]
+    c, sn = np.cos(yaw), np.sin(yaw)
+    ux = front_tx - (x + wheelbase_m * c)
+    uy = front_ty - (y + wheelbase_m * sn)
+    turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
+    norm = np.hypot(ux, uy)
+    cos_theta = clamp((ux * c + uy * sn) / np.where(norm > 0, norm, 1.0), -1.0, 1.0)
+    theta = np.where(norm > 0, np.arccos(cos_theta), 0.0)
+    # cross-track error of the reference point, > 0 when the input lies left of the car
+    cross = -(ref_x - x) * ref_sin + (ref_y - y) * ref_cos
+    cross_track_memory[:] = clamp(cross_track_memory + cross * dt_s, -cross_track_limit_m_s, cross_track_limit_m_s)
+    trim = cross_track_gain_rad_m_s * cross_track_memory
+    return np.where(turn_direction > 0, -theta, theta) - chord_bias + trim

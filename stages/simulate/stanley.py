@@ -21,7 +21,7 @@ from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
 from stages.simulate.actuation import Commands, GroupController, along_track_error_m, feedforward_force_n
-from stages.simulate.vehicle import VehicleStates
+from stages.simulate.fleet import VehicleStates
 from stages.simulate.world import World, WorldVehicle
 
 
@@ -69,7 +69,7 @@ class Stanley(GroupController):
     def drive_force_n(self, k: int, s: VehicleStates) -> np.ndarray:
         g = self.g
         ref_x, ref_y, ref_v, ref_cos, ref_sin, *_, feedforward = self.table[k]
-        along = along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, s)
+        along = along_track_error_m(ref_x, ref_y, ref_cos, ref_sin, s.x, s.y)
         feedback = g.speed_gain_1_s * (ref_v - s.speed) + g.integral_gain_1_s2 * along
         return feedforward + self.mass_kg * feedback
 

@@ -1,4 +1,4 @@
-"""The vehicle model (paper section 3): an MJCF builder from a preset, and the car's handles.
+"""The vehicle model (paper section 3): an MJCF builder from a preset (its handles: :mod:`fleet`).
 
 An H-shaped chassis (a spine between the axles and two axle beams) carries a wheel at each corner.
 Every wheel hangs on a translational suspension axis perpendicular to the ground whose spring
@@ -18,16 +18,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Literal, NamedTuple
+from typing import Literal
 from xml.sax.saxutils import escape
 
-import mujoco
 import numpy as np
 
 from stages.scene import ObstacleSpec
 from stages.simulate import bumpers
 from stages.simulate.ground import Ground
-from stages.simulate.presets import BUMPER_MASS_KG, UPRIGHT_MASS_KG, VehiclePreset, preset_array, sprung_mass_kg
+from stages.simulate.presets import BUMPER_MASS_KG, UPRIGHT_MASS_KG, VehiclePreset, sprung_mass_kg
 
 GRAVITY_M_S2 = 9.81
 CORNERS = ("fl", "fr", "rl", "rr")
@@ -267,128 +266,9 @@ def world_mjcf(
 """
 
 
-def ackermann_angles(steer_rad, wheelbase_m, track_m) -> tuple[np.ndarray, np.ndarray]:
-    """Left and right road-wheel angles whose axes meet on the rear axle for a bicycle angle.
-
-    Element-wise over arrays (one entry a vehicle) or on scalars.
-    """
-    straight = np.abs(steer_rad) < 1e-9
-    turn_radius = wheelbase_m / np.tan(np.where(straight, 1.0, steer_rad))  # signed: > 0 turning left
-    left = np.arctan(wheelbase_m / (turn_radius - track_m / 2))
-    right = np.arctan(wheelbase_m / (turn_radius + track_m / 2))
-    return np.where(straight, 0.0, left), np.where(straight, 0.0, right)
-
-
 def max_bicycle_steer_rad(p: VehiclePreset) -> float:
     """The bicycle (axle-centre) angle at which the inner wheel reaches the preset's limit."""
     return math.atan(p.wheelbase_m / (p.wheelbase_m / math.tan(p.max_steer_rad) + p.track_m / 2))
-
-
-class VehicleStates(NamedTuple):
-    """The reference points' pose and motion, one entry a vehicle (world frame, SI units)."""
-
-    x: np.ndarray
-    y: np.ndarray
-    z: np.ndarray
-    yaw: np.ndarray
-    speed: np.ndarray
-    """Forward speed (m/s), negative when rolling backwards."""
-    yaw_rate: np.ndarray
-
-
-class Fleet:
-    """The vehicles of a compiled world, their joint and actuator addresses gathered into arrays.
-
-    One row a vehicle: reading every state and applying every command is a few numpy operations,
-    whatever the number of vehicles. ``prefixes`` are the names the vehicles' MJCF was built with;
-    ``brakes`` is how every vehicle's brakes work (:data:`BrakeMode`).
-    """
-
-    def __init__(
-        self, model: mujoco.MjModel, prefixes: Sequence[str], presets: Sequence[VehiclePreset], brakes: BrakeMode = "abs"
-    ):
-        self.model = model
-        self.abs = brakes == "abs"
-        root = [model.joint(f"{name}root") for name in prefixes]
-        self.pose_qpos = np.array([j.qposadr[0] for j in root])[:, None] + np.arange(7)
-        """(n, 7): the free joints' position and orientation quaternion in ``qpos``."""
-        self.root_dofs = np.array([j.dofadr[0] for j in root])[:, None] + np.arange(6)
-        """(n, 6): the free joints' world-frame linear and body-frame angular velocity in ``qvel``."""
-        self.spin_dofs = np.array([[model.joint(f"{name}{c}_spin").dofadr[0] for c in CORNERS] for name in prefixes])
-        susp = [[model.joint(f"{name}{c}_susp") for c in CORNERS] for name in prefixes]
-        self.susp_qpos = np.array([[j.qposadr[0] for j in row] for row in susp])
-        self.susp_dofs = np.array([[j.dofadr[0] for j in row] for row in susp])
-        self.susp_stiffness_n_m = model.jnt_stiffness[[[j.id for j in row] for row in susp]]
-        self.susp_springref_m = model.qpos_spring[self.susp_qpos]
-        self.susp_damping_ns_m = model.dof_damping[self.susp_dofs]
-        self.steer_act = np.array([[model.actuator(f"{name}{c}_steer").id for c in FRONT] for name in prefixes])
-        self.drive_act = np.array([[model.actuator(f"{name}{c}_drive").id for c in FRONT] for name in prefixes])
-        self.tyre_geoms = np.array([[model.geom(f"{name}{c}_tyre").id for c in CORNERS] for name in prefixes])
-        self.wheelbase_m, self.track_m, self.wheel_radius_m, self.max_drive_nm = (
-            preset_array(presets, f) for f in ("wheelbase_m", "track_m", "wheel_radius_m", "max_drive_torque_nm")
-        )
-        self.rolling_resistance_nm = preset_array(presets, rolling_resistance_nm)
-        self.brake_shares = np.array([brake_shares(p) for p in presets]).reshape(-1, 4)
-        self.max_brake_nm = np.array([max_brake_torques_nm(p) for p in presets]).reshape(-1, 4)
-        """(n, 4): each wheel's brake torque limit."""
-        self.unsprung_weight_n = preset_array(presets, lambda p: (p.wheel_mass_kg + UPRIGHT_MASS_KG) * GRAVITY_M_S2)
-        self.abs_torque_per_load_m = preset_array(presets, lambda p: ABS_GRIP_SHARE * p.tyre_friction * p.wheel_radius_m)
-
-    def spawn(self, data: mujoco.MjData, x, y, z, yaw, speed, vehicles=slice(None)) -> None:
-        """Place ``vehicles`` (default all) at poses moving forward at ``speed``, wheels spinning to match."""
-        zero = np.zeros_like(yaw)
-        data.qpos[self.pose_qpos[vehicles]] = np.stack([x, y, z, np.cos(yaw / 2), zero, zero, np.sin(yaw / 2)], axis=-1)
-        data.qvel[self.root_dofs[vehicles]] = np.stack(
-            [speed * np.cos(yaw), speed * np.sin(yaw), zero, zero, zero, zero], axis=-1
-        )
-        data.qvel[self.spin_dofs[vehicles]] = np.reshape(speed / self.wheel_radius_m[vehicles], (-1, 1))
-
-    def state_array(self, data: mujoco.MjData) -> np.ndarray:
-        """(6, n): the rows of :class:`VehicleStates`."""
-        q = data.qpos[self.pose_qpos].T
-        v = data.qvel[self.root_dofs].T
-        qw, qx, qy, qz = q[3:7]
-        yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-        return np.array([q[0], q[1], q[2], yaw, v[0] * np.cos(yaw) + v[1] * np.sin(yaw), v[5]])
-
-    def states(self, data: mujoco.MjData) -> VehicleStates:
-        return VehicleStates(*self.state_array(data))
-
-    def wheel_loads_n(self, data: mujoco.MjData) -> np.ndarray:
-        """(n, 4): each tyre's normal force, from its suspension's spring and damper and the unsprung weight.
-
-        The suspension carries all the load the chassis puts on a wheel, so its deflection tells the
-        load transfer of braking and cornering without reading the contacts.
-        """
-        q, qdot = data.qpos[self.susp_qpos], data.qvel[self.susp_dofs]
-        spring = self.susp_stiffness_n_m * (q - self.susp_springref_m) + self.susp_damping_ns_m * qdot
-        return np.maximum(spring + self.unsprung_weight_n[:, None], 0.0)
-
-    def apply(self, data: mujoco.MjData, steer_rad, wheel_torque_nm, hold) -> None:
-        """Steer (bicycle angles, split by Ackermann), drive the front wheels and brake all four.
-
-        ``wheel_torque_nm`` is summed over the wheels: a positive torque drives through the front
-        motors, half each; a negative one brakes, split over the wheels by the preset's
-        ``brake_front_share``. A brake is dry friction on the wheel's rolling hinge (MuJoCo's joint
-        friction loss, a constraint): it opposes rotation up to its torque, stops the wheel and
-        never spins it backwards, so it also holds a standstill without creep (``hold`` applies
-        every wheel's full brake, past any ABS: it holds a car at rest, and locks the wheels of a
-        car released at a crash). With ABS a wheel's brake is at most ABS_GRIP_SHARE of its
-        normal force x friction x radius, so it keeps rolling; locked brakes apply what is asked.
-        The brake is a model parameter, so every control step sets it anew before stepping.
-        """
-        ctrl = data.ctrl
-        ctrl[self.steer_act.T] = ackermann_angles(steer_rad, self.wheelbase_m, self.track_m)
-        torque = np.asarray(wheel_torque_nm, float).reshape(-1, 1)
-        hold = np.asarray(hold).reshape(-1, 1)
-        drive = np.minimum(np.maximum(torque, 0.0) / DRIVEN_WHEELS, self.max_drive_nm[:, None])
-        drive[hold[:, 0]] = 0.0
-        ctrl[self.drive_act] = drive
-        brake = np.minimum(np.maximum(-torque, 0.0) * self.brake_shares, self.max_brake_nm)
-        if self.abs:
-            brake = np.minimum(brake, self.abs_torque_per_load_m[:, None] * self.wheel_loads_n(data))
-        np.copyto(brake, self.max_brake_nm, where=hold)
-        self.model.dof_frictionloss[self.spin_dofs] = self.rolling_resistance_nm[:, None] + brake
 
 
 def wheel_spin_inertia_kg_m2(p: VehiclePreset) -> float:

@@ -24,8 +24,8 @@ move to ``mujoco.MjSpec`` has to keep it or accept new reference results.
 """
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -34,10 +34,11 @@ from scipy.spatial import cKDTree
 
 from stages.scene import ObstacleSpec
 from stages.simulate import bumpers
+from stages.simulate.fleet import Fleet
 from stages.simulate.ground import Ground, obstacle_on_ground, penetration_by_vehicle_m, scene_ground
 from stages.simulate.presets import VehiclePreset, preset_array
 from stages.simulate.reference import Reference
-from stages.simulate.vehicle import CRASH_FRICTION, BrakeMode, Fleet, world_mjcf
+from stages.simulate.vehicle import CRASH_FRICTION, BrakeMode, world_mjcf
 
 DEFAULT_TIMESTEP_S = 0.002
 DEFAULT_CONTROL_RATE_HZ = 100.0
