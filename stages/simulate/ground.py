@@ -17,6 +17,7 @@ from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
 
 from stages.scene import ObstacleSpec
+from stages.simulate.compiled import compiled
 from stages.trajectory import Trajectory
 
 GROUND_GEOM = "ground"
@@ -139,9 +140,17 @@ def penetration_by_vehicle_m(data: mujoco.MjData, tyre_vehicle: np.ndarray, n_ve
     ``tyre_vehicle`` maps each geom id to its vehicle's index if it is a tyre, else to -1. Tyres
     touch nothing but the ground (collision bits), so every contact of a tyre is one with the ground.
     """
+    if not data.ncon:
+        return np.zeros(n_vehicles)
+    contact = data.contact
+    return deepest_tyre_contacts_m(contact.geom, contact.dist, tyre_vehicle, n_vehicles)
+
+
+@compiled
+def deepest_tyre_contacts_m(contact_geom, contact_dist, tyre_vehicle, n_vehicles):
+    """:func:`penetration_by_vehicle_m` over the contacts' geom pairs and distances."""
     deepest = np.zeros(n_vehicles + 1)  # the last entry collects the contacts of no tyre
-    n = data.ncon
-    if n:
-        contact = data.contact
-        np.maximum.at(deepest, tyre_vehicle[contact.geom[:n]].max(axis=1), -contact.dist[:n])
+    for geoms, dist in zip(contact_geom, contact_dist):
+        vehicle = max(tyre_vehicle[geoms[0]], tyre_vehicle[geoms[1]])
+        deepest[vehicle] = np.maximum(deepest[vehicle], -dist)
     return deepest[:n_vehicles]

@@ -146,7 +146,7 @@ def rollout(
     near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
     for k in range(first, stop):
         s = fleet.state_array(data)
-        if not np.isfinite(s[[X, SPEED]]).all():
+        if not np.isfinite(s[X : SPEED + 1 : SPEED - X]).all():  # a view: the two rows, no copy
             diverged = True
             break
         released, held_steer = memory[RELEASED_SLOT] > 0, memory[STEER_SLOT].copy()
