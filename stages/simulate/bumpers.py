@@ -79,6 +79,11 @@ def crush_coefficients(p: VehiclePreset, end: str) -> tuple[float, float]:
     return (p.crush_front_a_n_m, p.crush_front_b_n_m2) if end == "front" else (p.crush_rear_a_n_m, p.crush_rear_b_n_m2)
 
 
+def crush_from_slide_m(slide_m: np.ndarray) -> np.ndarray:
+    """Each part's crush into the car (m, >= 0) from its slide joint's position, parts on the last axis."""
+    return np.maximum(slide_m * PART_INWARD, 0.0)
+
+
 class Bumpers:
     """The bumper parts of a compiled world's vehicles, their joints gathered into (n, 6) arrays
     in :data:`PART_NAMES` order."""
@@ -92,6 +97,8 @@ class Bumpers:
         turn = [[model.joint(f"{name}{part}_turn") for part in PART_NAMES] for name in prefixes]
         self.slide_qpos = np.array([[j.qposadr[0] for j in row] for row in slide]).reshape(-1, len(PART_NAMES))
         self.turn_qpos = np.array([[j.qposadr[0] for j in row] for row in turn]).reshape(-1, len(PART_NAMES))
+        self.part_qpos = np.stack([self.slide_qpos, self.turn_qpos])
+        """(2, n, 6): the slide and the turn joints' positions, for logging both in one read."""
         self.slide_dofs = np.array([[j.dofadr[0] for j in row] for row in slide]).reshape(-1, len(PART_NAMES))
         self.turn_dofs = np.array([[j.dofadr[0] for j in row] for row in turn]).reshape(-1, len(PART_NAMES))
         width = np.array([[p.width_m / 3] * len(PART_NAMES) for p in presets]).reshape(-1, len(PART_NAMES))
@@ -105,11 +112,7 @@ class Bumpers:
 
     def crush_m(self, data: mujoco.MjData) -> np.ndarray:
         """(n, 6): each part's crush into the car (m, >= 0)."""
-        return np.maximum(data.qpos[self.slide_qpos] * PART_INWARD, 0.0)
-
-    def turn_rad(self, data: mujoco.MjData) -> np.ndarray:
-        """(n, 6): each part's turn about z (rad)."""
-        return data.qpos[self.turn_qpos]
+        return crush_from_slide_m(data.qpos[self.slide_qpos])
 
     def sets(self, data: mujoco.MjData) -> np.ndarray:
         """(SET_ROWS, n, 6): each part's set (slide, turn), a view of ``data.userdata``: state, so a

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from stages.simulate.actuation import STEER_SLOT, Commands
+from stages.simulate.bumpers import crush_from_slide_m
 from stages.simulate.contacts import ContactMonitor
 from stages.simulate.fleet import VehicleStates
 from stages.simulate.world import RELEASED_SLOT, World
@@ -140,7 +141,7 @@ def rollout(
     fleet, memory, n = world.fleet, world.memory(data), len(world)
     steer, torque, hold = np.zeros(n), np.zeros(n), np.zeros(n, dtype=bool)
     log = np.full((stop - first, RELEASED + 1, n), np.nan)
-    parts = np.full((stop - first, 2, n, world.bumpers.slide_qpos.shape[1]), np.nan)  # crush, turn
+    parts = np.full((stop - first, *world.bumpers.part_qpos.shape), np.nan)  # slide, turn
     monitor = ContactMonitor(world)
     done, diverged = 0, False
     near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
@@ -164,10 +165,11 @@ def rollout(
         row = log[done]
         row[:STEER] = s
         row[STEER], row[TORQUE], row[PENETRATION], row[RELEASED] = steer, torque, world.penetration_m(data), released
-        parts[done] = world.bumpers.crush_m(data), world.bumpers.turn_rad(data)
+        parts[done] = data.qpos[world.bumpers.part_qpos]
         done += 1
     monitor.close(data)
     t_s, log, parts = world.t_s(first, first + done), log[:done], parts[:done]
+    parts[:, 0] = crush_from_slide_m(parts[:, 0])
     drives = tuple(
         Drive(
             t_s=t_s, x=log[:, 0, v], y=log[:, 1, v], z=log[:, 2, v], yaw=np.unwrap(log[:, 3, v]), speed=log[:, 4, v],
