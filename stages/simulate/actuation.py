@@ -47,7 +47,7 @@ STEER_SLOT = 0
 
 @compiled
 def clamp(value, low, high):
-    """``value`` limited to ``[low, high]``, element-wise."""
+    """``value`` limited to ``[low, high]`` (floats, or element-wise)."""
     return np.minimum(np.maximum(value, low), high)
 
 
@@ -108,18 +108,14 @@ class Actuation:
         self.full_grip_m_s2 = preset_array(presets, lambda p: p.tyre_friction * GRAVITY_M_S2)
         self.wheelbase_m = preset_array(presets, "wheelbase_m")
 
-    def grip_steer_rad(self, speed_m_s: np.ndarray) -> np.ndarray:
-        """The steering angle whose curve the tyres' full grip carries at ``speed_m_s``: turning
-        further only scrubs the front tyres (and a pursuit that does so at speed slides the car)."""
-        return grip_steer_rad(self.wheelbase_m, self.full_grip_m_s2, speed_m_s)
-
     def grip_limited_force_n(
         self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, share: np.ndarray | float = 1.0
     ) -> np.ndarray:
         """``force_n``, or a braking force where a car is too fast for the curve it steers (its
         usable grip times ``share``: above 1 the governor lets the car run wide instead)."""
         grip_m_s2 = self.grip_m_s2 * share
-        return grip_limited_force_n(self.wheelbase_m, grip_m_s2, self.mass_kg, force_n, speed_m_s, steer_rad)
+        per_vehicle = np.broadcast_arrays(self.wheelbase_m, grip_m_s2, self.mass_kg, force_n, speed_m_s, steer_rad)
+        return np.array([grip_limited_force_n(*values) for values in zip(*per_vehicle)])
 
     def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray, governor_share=1.0) -> Commands:
         """The commands within the limits; the steering angle reached is written to ``memory[STEER_SLOT]``."""
@@ -132,34 +128,35 @@ class Actuation:
 
 @compiled
 def grip_steer_rad(wheelbase_m, full_grip_m_s2, speed_m_s):
-    """:meth:`Actuation.grip_steer_rad` on the preset values."""
+    """The steering angle whose curve the tyres' full grip carries at ``speed_m_s``: turning
+    further only scrubs the front tyres (and a pursuit that does so at speed slides the car)."""
     return np.arctan(wheelbase_m * full_grip_m_s2 / np.maximum(np.abs(speed_m_s), 1.0) ** 2)
 
 
 @compiled
 def grip_limited_force_n(wheelbase_m, grip_m_s2, mass_kg, force_n, speed_m_s, steer_rad):
-    """:meth:`Actuation.grip_limited_force_n` on the preset values, ``grip_m_s2`` the governor's."""
+    """:meth:`Actuation.grip_limited_force_n` of one vehicle (floats), ``grip_m_s2`` the governor's."""
     curvature = np.abs(np.tan(steer_rad)) / wheelbase_m
-    over = curvature * speed_m_s**2 > grip_m_s2
-    if not over.any():
+    if not curvature * speed_m_s**2 > grip_m_s2:  # (NaN: not over)
         return force_n
-    limit_m_s = np.sqrt(grip_m_s2 / np.where(over, curvature, 1.0))
-    return np.where(over, np.minimum(force_n, mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s)), force_n)
+    limit_m_s = np.sqrt(grip_m_s2 / curvature)
+    return np.minimum(force_n, mass_kg * GOVERNOR_GAIN_1_S * (limit_m_s - speed_m_s))
 
 
 @compiled
 def limited_commands(steer_rad, force_n, hold_requested, speed_m_s, steer_memory, grip_m_s2, max_steer_rad,
                      max_steer_step_rad, wheelbase_m, full_grip_m_s2, mass_kg, wheel_radius_m, max_brake_nm,
                      max_drive_nm):
-    """:meth:`Actuation.command` on the preset values (``steer_memory`` updated in place)."""
-    limit = np.minimum(max_steer_rad, grip_steer_rad(wheelbase_m, full_grip_m_s2, speed_m_s))
-    step = clamp(steer_rad - steer_memory, -max_steer_step_rad, max_steer_step_rad)
-    steer = clamp(steer_memory + step, -limit, limit)
-    steer_memory[:] = steer
-    hold = hold_requested & (np.abs(speed_m_s) < HOLD_BELOW_M_S)
-    force_n = grip_limited_force_n(wheelbase_m, grip_m_s2, mass_kg, force_n, speed_m_s, steer)
-    torque = clamp(force_n * wheel_radius_m, -max_brake_nm, max_drive_nm)
-    torque[hold] = 0.0
+    """:meth:`Actuation.command` on the preset values, one entry a vehicle (``steer_memory`` updated in place)."""
+    n = len(steer_rad)
+    steer, torque, hold = np.empty(n), np.empty(n), np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        limit = np.minimum(max_steer_rad[i], grip_steer_rad(wheelbase_m[i], full_grip_m_s2[i], speed_m_s[i]))
+        step = clamp(steer_rad[i] - steer_memory[i], -max_steer_step_rad[i], max_steer_step_rad[i])
+        steer[i] = steer_memory[i] = clamp(steer_memory[i] + step, -limit, limit)
+        hold[i] = hold_requested[i] and np.abs(speed_m_s[i]) < HOLD_BELOW_M_S
+        force = grip_limited_force_n(wheelbase_m[i], grip_m_s2[i], mass_kg[i], force_n[i], speed_m_s[i], steer[i])
+        torque[i] = 0.0 if hold[i] else clamp(force * wheel_radius_m[i], -max_brake_nm[i], max_drive_nm[i])
     return steer, torque, hold
 
 

@@ -2,13 +2,15 @@
 
 A control step of one car did some 150 numpy operations on arrays of one entry, each costing a
 microsecond of dispatch for nanoseconds of arithmetic: two thirds of a rollout's time against the
-physics' third. The functions of the step are written once, as numpy on arrays with one entry a
-vehicle, and compiled as they are. Without ``fastmath`` the compiled code does the same IEEE
-operations in the same order, and its transcendental functions are libm's, which numpy's are on
-this machine's SIMD level: the simulation is the same to the bit (measured: every stress case's
-optimised run, the 1- and 10-car scenes and the sample clips' true inputs gave the same digest of
-every output array before and after). ``error_model="numpy"``: a division by zero gives inf or NaN, as
-numpy does, instead of raising.
+physics' third. The functions of the step loop over the vehicles (one array entry a vehicle) and
+do each vehicle's arithmetic on floats: numba compiles such loops in a tenth of the time it takes
+over the same lines as whole-array expressions (3 s for the step against 15). Without
+``fastmath`` the compiled code does the same IEEE operations in the same order as numpy did, and
+its transcendental functions are libm's, which numpy's are on this machine's SIMD level: the
+simulation is the same to the bit (measured: every output array of the stress cases' optimised
+runs, of street scenes of 1 and 10 cars and of the sample clips' true inputs and crash scenes
+hashed the same before and after). ``error_model="numpy"``: a division by zero gives inf or NaN,
+as numpy does, instead of raising.
 
 Compiled code is cached on disk (beside the module in ``__pycache__``, else in the user's cache),
 so a process compiles a function only once per version of the code. Numba stamps a cached function

@@ -42,15 +42,11 @@ class VehicleStates(NamedTuple):
 
 @compiled
 def ackermann_angles(steer_rad, wheelbase_m, track_m):
-    """Left and right road-wheel angles whose axes meet on the rear axle for a bicycle angle.
-
-    Element-wise over arrays (one entry a vehicle) or on floats.
-    """
-    straight = np.abs(steer_rad) < 1e-9
-    turn_radius = wheelbase_m / np.tan(np.where(straight, 1.0, steer_rad))  # signed: > 0 turning left
-    left = np.arctan(wheelbase_m / (turn_radius - track_m / 2))
-    right = np.arctan(wheelbase_m / (turn_radius + track_m / 2))
-    return np.where(straight, 0.0, left), np.where(straight, 0.0, right)
+    """Left and right road-wheel angles whose axes meet on the rear axle for a bicycle angle (floats)."""
+    if np.abs(steer_rad) < 1e-9:
+        return 0.0, 0.0
+    turn_radius = wheelbase_m / np.tan(steer_rad)  # signed: > 0 turning left
+    return np.arctan(wheelbase_m / (turn_radius - track_m / 2)), np.arctan(wheelbase_m / (turn_radius + track_m / 2))
 
 
 class Fleet:
@@ -145,17 +141,25 @@ class Fleet:
 def reference_states(qpos, qvel, pose_qpos, root_dofs):
     """(6, n): :meth:`Fleet.state_array` from ``qpos`` and ``qvel``; the yaw is the Z-Y-X one of the
     free joint's quaternion, the speed the world velocity along it."""
-    q, v = qpos[pose_qpos].T, qvel[root_dofs].T
-    qw, qx, qy, qz = q[3], q[4], q[5], q[6]
-    yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-    return np.stack((q[0], q[1], q[2], yaw, v[0] * np.cos(yaw) + v[1] * np.sin(yaw), v[5]))
+    states = np.empty((6, len(pose_qpos)))
+    for i, (q, v) in enumerate(zip(pose_qpos, root_dofs)):
+        qw, qx, qy, qz = qpos[q[3]], qpos[q[4]], qpos[q[5]], qpos[q[6]]
+        yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+        speed = qvel[v[0]] * np.cos(yaw) + qvel[v[1]] * np.sin(yaw)
+        states[0, i], states[1, i], states[2, i] = qpos[q[0]], qpos[q[1]], qpos[q[2]]
+        states[3, i], states[4, i], states[5, i] = yaw, speed, qvel[v[5]]
+    return states
 
 
 @compiled
 def tyre_loads_n(qpos, qvel, susp_qpos, susp_dofs, stiffness_n_m, springref_m, damping_ns_m, unsprung_weight_n):
     """(n, 4): :meth:`Fleet.wheel_loads_n` from ``qpos`` and ``qvel``."""
-    spring = stiffness_n_m * (qpos[susp_qpos] - springref_m) + damping_ns_m * qvel[susp_dofs]
-    return np.maximum(spring + unsprung_weight_n.reshape(-1, 1), 0.0)
+    loads = np.empty(susp_qpos.shape)
+    for i in range(len(susp_qpos)):
+        for wheel, (q, dof) in enumerate(zip(susp_qpos[i], susp_dofs[i])):
+            spring = stiffness_n_m[i, wheel] * (qpos[q] - springref_m[i, wheel]) + damping_ns_m[i, wheel] * qvel[dof]
+            loads[i, wheel] = np.maximum(spring + unsprung_weight_n[i], 0.0)
+    return loads
 
 
 @compiled
@@ -164,15 +168,14 @@ def apply_commands(ctrl, frictionloss, qpos, qvel, steer_rad, wheel_torque_nm, h
                    abs_torque_per_load_m, *suspension):
     """:meth:`Fleet.apply`: the steering actuators' and drive motors' controls into ``ctrl``, each
     wheel's brake (and rolling resistance) into the model's ``frictionloss``."""
-    left, right = ackermann_angles(steer_rad, wheelbase_m, track_m)
-    torque = wheel_torque_nm.reshape(-1, 1)
-    drive = np.minimum(np.maximum(torque, 0.0) / DRIVEN_WHEELS, max_drive_nm.reshape(-1, 1))
-    brake = np.minimum(np.maximum(-torque, 0.0) * brake_shares, max_brake_nm)
-    if abs_brakes:
-        brake = np.minimum(brake, abs_torque_per_load_m.reshape(-1, 1) * tyre_loads_n(qpos, qvel, *suspension))
-    for i in range(len(steer_rad)):
-        ctrl[steer_act[i, 0]], ctrl[steer_act[i, 1]] = left[i], right[i]
-        if hold[i]:
-            drive[i], brake[i] = 0.0, max_brake_nm[i]
-        ctrl[drive_act[i]] = drive[i]
-        frictionloss[spin_dofs[i]] = rolling_resistance_nm[i] + brake[i]
+    loads_n = tyre_loads_n(qpos, qvel, *suspension)
+    for i, torque in enumerate(wheel_torque_nm):
+        ctrl[steer_act[i, 0]], ctrl[steer_act[i, 1]] = ackermann_angles(steer_rad[i], wheelbase_m[i], track_m[i])
+        drive = np.minimum(np.maximum(torque, 0.0) / DRIVEN_WHEELS, max_drive_nm[i])
+        for motor in drive_act[i]:
+            ctrl[motor] = 0.0 if hold[i] else drive
+        for wheel, dof in enumerate(spin_dofs[i]):
+            brake = np.minimum(np.maximum(-torque, 0.0) * brake_shares[i, wheel], max_brake_nm[i, wheel])
+            if abs_brakes:
+                brake = np.minimum(brake, abs_torque_per_load_m[i] * loads_n[i, wheel])
+            frictionloss[dof] = rolling_resistance_nm[i] + (max_brake_nm[i, wheel] if hold[i] else brake)

@@ -119,32 +119,41 @@ class PDServo(GroupController):
 @compiled
 def eq1_drive_force_n(row, x, y, speed, timing_memory, mass_kg, lookahead_s, dt_s, position_gain_1_s2,
                       damping_gain_1_s, timing_gain_1_s3, timing_limit_m_s):
-    """:meth:`PDServo.drive_force_n` on the step's ``row`` of the table (``timing_memory`` updated in place)."""
-    ref_x, ref_y, ref_v, c, sn, target_x, target_y = row[0], row[1], row[2], row[3], row[4], row[5], row[6]
-    accel_travel_m, feedforward = row[10], row[11]
-    to_target = (target_x - x) * c + (target_y - y) * sn
-    e_look = to_target - speed * lookahead_s - accel_travel_m
-    e_now = along_track_error_m(ref_x, ref_y, c, sn, x, y)
-    timing_memory[:] = clamp(timing_memory + e_now * dt_s, -timing_limit_m_s, timing_limit_m_s)
-    feedback = position_gain_1_s2 * e_look + damping_gain_1_s * (ref_v - speed) + timing_gain_1_s3 * timing_memory
-    return feedforward + mass_kg * feedback
+    """:meth:`PDServo.drive_force_n` on the step's ``row`` of the table, one column a vehicle
+    (``timing_memory`` updated in place)."""
+    force_n = np.empty(len(x))
+    for i in range(len(x)):
+        ref_x, ref_y, ref_v, c, sn = row[0, i], row[1, i], row[2, i], row[3, i], row[4, i]
+        target_x, target_y, accel_travel_m, feedforward = row[5, i], row[6, i], row[10, i], row[11, i]
+        to_target = (target_x - x[i]) * c + (target_y - y[i]) * sn
+        e_look = to_target - speed[i] * lookahead_s - accel_travel_m
+        e_now = along_track_error_m(ref_x, ref_y, c, sn, x[i], y[i])
+        timing_memory[i] = clamp(timing_memory[i] + e_now * dt_s, -timing_limit_m_s, timing_limit_m_s)
+        timing = timing_gain_1_s3 * timing_memory[i]
+        feedback = position_gain_1_s2 * e_look + damping_gain_1_s * (ref_v - speed[i]) + timing
+        force_n[i] = feedforward + mass_kg[i] * feedback
+    return force_n
 
 
 @compiled
 def eq2_steer_rad(row, x, y, yaw, cross_track_memory, wheelbase_m, dt_s, cross_track_gain_rad_m_s,
                   cross_track_limit_m_s):
-    """:meth:`PDServo.steer_rad` on the step's ``row`` of the table (``cross_track_memory`` updated in place)."""
-    ref_x, ref_y, ref_cos, ref_sin = row[0], row[1], row[3], row[4]
-    front_tx, front_ty, chord_bias = row[7], row[8], row[9]
-    c, sn = np.cos(yaw), np.sin(yaw)
-    ux = front_tx - (x + wheelbase_m * c)
-    uy = front_ty - (y + wheelbase_m * sn)
-    turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
-    norm = np.hypot(ux, uy)
-    cos_theta = clamp((ux * c + uy * sn) / np.where(norm > 0, norm, 1.0), -1.0, 1.0)
-    theta = np.where(norm > 0, np.arccos(cos_theta), 0.0)
-    # cross-track error of the reference point, > 0 when the input lies left of the car
-    cross = -(ref_x - x) * ref_sin + (ref_y - y) * ref_cos
-    cross_track_memory[:] = clamp(cross_track_memory + cross * dt_s, -cross_track_limit_m_s, cross_track_limit_m_s)
-    trim = cross_track_gain_rad_m_s * cross_track_memory
-    return np.where(turn_direction > 0, -theta, theta) - chord_bias + trim
+    """:meth:`PDServo.steer_rad` on the step's ``row`` of the table, one column a vehicle
+    (``cross_track_memory`` updated in place)."""
+    steer_rad = np.empty(len(x))
+    for i in range(len(x)):
+        ref_x, ref_y, ref_cos, ref_sin = row[0, i], row[1, i], row[3, i], row[4, i]
+        front_tx, front_ty, chord_bias = row[7, i], row[8, i], row[9, i]
+        c, sn = np.cos(yaw[i]), np.sin(yaw[i])
+        ux = front_tx - (x[i] + wheelbase_m[i] * c)
+        uy = front_ty - (y[i] + wheelbase_m[i] * sn)
+        turn_direction = ux * sn - uy * c  # D = d_up . (u x d_fw): > 0 turns right
+        norm = np.hypot(ux, uy)
+        theta = np.arccos(clamp((ux * c + uy * sn) / norm, -1.0, 1.0)) if norm > 0 else 0.0
+        # cross-track error of the reference point, > 0 when the input lies left of the car
+        cross = -(ref_x - x[i]) * ref_sin + (ref_y - y[i]) * ref_cos
+        limit = cross_track_limit_m_s
+        cross_track_memory[i] = clamp(cross_track_memory[i] + cross * dt_s, -limit, limit)
+        trim = cross_track_gain_rad_m_s * cross_track_memory[i]
+        steer_rad[i] = (-theta if turn_direction > 0 else theta) - chord_bias + trim
+    return steer_rad
