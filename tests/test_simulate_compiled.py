@@ -44,3 +44,14 @@ def test_an_edit_to_a_constant_in_another_module_recompiles_its_users(tmp_path):
     assert limited_and_cache_hits() == ["1.0", "1"]  # served from the disk cache
     (package / "limits.py").write_text("LIMIT = 2.0\n")
     assert limited_and_cache_hits() == ["2.0", "0"]
+
+
+def test_without_a_writable_cache_directory_the_step_still_compiles(monkeypatch):
+    monkeypatch.setattr(compiled_module._PackageCacheImpl, "_locator_classes", [])  # no directory will do
+
+    @compiled_module.compiled
+    def doubled(value):
+        return 2.0 * value
+
+    assert doubled(1.5) == 3.0
+    assert not doubled.stats.cache_path  # nothing cached, nothing read

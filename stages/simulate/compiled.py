@@ -12,8 +12,9 @@ runs, of street scenes of 1 and 10 cars and of the sample clips' true inputs and
 hashed the same before and after). ``error_model="numpy"``: a division by zero gives inf or NaN,
 as numpy does, instead of raising.
 
-Compiled code is cached on disk (beside the module in ``__pycache__``, else in the user's cache),
-so a process compiles a function only once per version of the code. Numba stamps a cached function
+Compiled code is cached on disk (beside the module in ``__pycache__``, else in the user's cache;
+with neither writable, each process compiles), so a function is compiled once per version of the
+code. Numba stamps a cached function
 with its own file alone, but a compiled function inlines the compiled functions and the constants
 it takes from other modules (``servo`` calls ``actuation``'s, ``fleet`` reads ``vehicle``'s): the
 stamp here is the hash of every module of this package instead, so an edit anywhere in it compiles
@@ -69,5 +70,8 @@ def compiled(fn):
     """Decorator: compile a function of numpy arrays and floats (called from Python or from
     compiled code), cached under the package's stamp."""
     dispatcher = numba.njit(nogil=True, error_model="numpy")(fn)
-    dispatcher._cache = _PackageCache(fn)  # what ``cache=True`` does, with the package's stamp
+    try:
+        dispatcher._cache = _PackageCache(fn)  # what ``cache=True`` does, with the package's stamp
+    except RuntimeError:  # no writable cache directory (a read-only install): compile in each process
+        pass
     return dispatcher
