@@ -14,11 +14,11 @@ as numpy does, instead of raising.
 
 Compiled code is cached on disk (beside the module in ``__pycache__``, else in the user's cache;
 with neither writable, each process compiles), so a function is compiled once per version of the
-code. Numba stamps a cached function
-with its own file alone, but a compiled function inlines the compiled functions and the constants
-it takes from other modules (``servo`` calls ``actuation``'s, ``fleet`` reads ``vehicle``'s): the
-stamp here is the hash of every module of this package instead, so an edit anywhere in it compiles
-afresh rather than serving stale machine code.
+code. Numba stamps a cached function with its own file alone, but a compiled function inlines the
+compiled functions and the constants it takes from other modules (``servo`` calls
+``actuation``'s, ``fleet`` reads ``vehicle``'s): the stamp here is the hash of every module of
+this package instead, so an edit anywhere in it compiles afresh rather than serving stale machine
+code.
 """
 from __future__ import annotations
 
