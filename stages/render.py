@@ -2,6 +2,7 @@
 stage (the simulated dashcam view) and the sample generator (the clips themselves)."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Iterable, Mapping
 
@@ -15,6 +16,13 @@ CV_FROM_MJ_CAM = np.diag([1.0, -1.0, -1.0])
 """MuJoCo cameras look along -z with +y up; OpenCV along +z with +y down."""
 VIDEO_CRF = 22
 DASHCAM = "dashcam"
+
+# imageio-ffmpeg starts ffmpeg with preexec_fn=os.setpgrp, and a fork that runs Python in the child
+# can hang it for good when another thread starts or ends at that instant (CPython re-initialises
+# its thread states there): a compare stage of the test suite hung so, beside its frame-reading
+# thread (imageio-ffmpeg #58). Its own switch starts ffmpeg without it; Ctrl-C then reaches ffmpeg
+# too, which ends with the interrupted stage.
+os.environ.setdefault("IMAGEIO_FFMPEG_NO_PREVENT_SIGINT", "1")
 
 
 def mj_quat(rotation: np.ndarray) -> np.ndarray:

@@ -131,6 +131,16 @@ def test_a_video_run_records_every_frame_and_writes_the_side_by_side_video(video
     assert meta["codec"].startswith("h264") and meta["size"] == (2 * 160, 96)
 
 
+def test_ffmpeg_is_started_without_python_code_in_the_forked_child():
+    """A preexec_fn runs Python between fork and exec, which can hang the child for good in a
+    process with threads (imageio-ffmpeg #58): ``stages.render`` turns imageio-ffmpeg's off."""
+    from imageio_ffmpeg._utils import _popen_kwargs
+
+    import stages.render  # noqa: F401
+
+    assert _popen_kwargs(prevent_sigint=True)["preexec_fn"] is None
+
+
 def test_a_vehicle_ahead_is_outlined_where_the_camera_looks(video_run):
     """A vehicle 15 m straight ahead of the ego: its box projects inside the image, around the
     principal point's column and below the horizon."""
