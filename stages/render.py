@@ -18,9 +18,9 @@ VIDEO_CRF = 22
 DASHCAM = "dashcam"
 
 # imageio-ffmpeg starts ffmpeg with preexec_fn=os.setpgrp, and a fork that runs Python in the child
-# can hang it for good when another thread starts or ends at that instant (CPython re-initialises
-# its thread states there): a compare stage of the test suite hung so, beside its frame-reading
-# thread (imageio-ffmpeg #58). Its own switch starts ffmpeg without it; Ctrl-C then reaches ffmpeg
+# can hang it for good when another thread holds CPython's thread-state lock at that instant (the
+# child waits for it to re-initialise its thread states): a compare stage of the test suite hung
+# so (imageio-ffmpeg #58). Its own switch starts ffmpeg without it; Ctrl-C then reaches ffmpeg
 # too, which ends with the interrupted stage.
 os.environ.setdefault("IMAGEIO_FFMPEG_NO_PREVENT_SIGINT", "1")
 
