@@ -94,10 +94,18 @@ def test_at_speed_the_steering_stops_where_the_tyres_grip_ends():
 
 
 def test_a_raised_governor_share_lets_the_car_keep_its_speed_through_the_curve():
-    from stages.simulate.actuation import Actuation
+    from stages.simulate.actuation import STEER_SLOT, Actuation
 
     actuation = Actuation([PRESETS["sedan"]], dt_s=0.01)
     drive_n, speed = np.array([1000.0]), np.array([20.0])
     steer = np.array([0.06])  # v^2 tan(0.06) / L = 8.9 m/s^2, past the usable 0.8 mu g = 7.8
-    assert actuation.grip_limited_force_n(drive_n, speed, steer)[0] < 0  # brakes
-    assert actuation.grip_limited_force_n(drive_n, speed, steer, share=1.5)[0] == 1000.0
+
+    def torque_nm(share: float) -> float:
+        memory = np.zeros((4, 1))
+        memory[STEER_SLOT] = steer  # already steered there: no rate limit in the way
+        out = actuation.command(steer, drive_n, np.zeros(1, bool), speed, memory, governor_share=np.array([share]))
+        assert out.steer_rad[0] == steer[0]
+        return out.wheel_torque_nm[0]
+
+    assert torque_nm(1.0) < 0  # brakes
+    assert torque_nm(1.5) == pytest.approx(1000.0 * PRESETS["sedan"].wheel_radius_m)

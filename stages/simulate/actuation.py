@@ -108,15 +108,6 @@ class Actuation:
         self.full_grip_m_s2 = preset_array(presets, lambda p: p.tyre_friction * GRAVITY_M_S2)
         self.wheelbase_m = preset_array(presets, "wheelbase_m")
 
-    def grip_limited_force_n(
-        self, force_n: np.ndarray, speed_m_s: np.ndarray, steer_rad: np.ndarray, share: np.ndarray | float = 1.0
-    ) -> np.ndarray:
-        """``force_n``, or a braking force where a car is too fast for the curve it steers (its
-        usable grip times ``share``: above 1 the governor lets the car run wide instead)."""
-        grip_m_s2 = self.grip_m_s2 * share
-        per_vehicle = np.broadcast_arrays(self.wheelbase_m, grip_m_s2, self.mass_kg, force_n, speed_m_s, steer_rad)
-        return np.array([grip_limited_force_n(*values) for values in zip(*per_vehicle)])
-
     def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray, governor_share=1.0) -> Commands:
         """The commands within the limits; the steering angle reached is written to ``memory[STEER_SLOT]``."""
         return Commands(*limited_commands(
@@ -135,7 +126,9 @@ def grip_steer_rad(wheelbase_m, full_grip_m_s2, speed_m_s):
 
 @compiled
 def grip_limited_force_n(wheelbase_m, grip_m_s2, mass_kg, force_n, speed_m_s, steer_rad):
-    """:meth:`Actuation.grip_limited_force_n` of one vehicle (floats), ``grip_m_s2`` the governor's."""
+    """``force_n``, or a braking force where a car is too fast for the curve it steers (one vehicle,
+    floats; ``grip_m_s2`` the governor's: its usable grip times a share, above 1 letting the car
+    run wide instead)."""
     curvature = np.abs(np.tan(steer_rad)) / wheelbase_m
     if not curvature * speed_m_s**2 > grip_m_s2:  # (NaN: not over)
         return force_n
