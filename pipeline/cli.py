@@ -21,7 +21,7 @@ from typer._click.exceptions import ClickException, NoArgsIsHelpError
 
 from pipeline import __version__
 from pipeline.registry import BY_NAME, STAGES
-from stages.errors import InputError, Interrupted
+from stages.errors import InputError, Interrupted, interruption
 from stages.simulate.library import PRUNE_TOLERANCE_M
 
 app = typer.Typer(
@@ -246,6 +246,8 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:  # the output folder: unwritable, full disk, a file in the way
         return _error(f"error: {_os_problem(exc)}", EXIT_INPUT_ERROR)
     except Exception as exc:  # noqa: BLE001 - a bug: one line here, the traceback in a log
+        if interrupted := interruption(exc):
+            return _error("interrupted", 128 + interrupted.signum)
         if os.environ.get("REENACT_TRACEBACK"):
             raise
         return _error(f"internal error: {type(exc).__name__}: {exc} (a bug; {_bug_report(exc)})", EXIT_BUG)

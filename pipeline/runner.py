@@ -33,7 +33,7 @@ from pipeline.config import load_scene, stage_config_from
 from pipeline.manifest import Manifest, fingerprint, now_utc, package_versions, sha256_file
 from pipeline.registry import BY_NAME, STAGES, StageSpec, downstream_of, stages_until
 from stages.artifacts import Run, read_json, to_jsonable, write_json
-from stages.errors import InputError
+from stages.errors import InputError, interruption
 from stages.scene import Scene
 
 Report = Callable[[str], None]
@@ -236,7 +236,8 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
                 "files": output_files(run.dir(spec.name)),
             }  # fmt: skip
             run.write_json(spec.name, PROVENANCE, record)  # last: it marks the output complete
-    except BaseException as exc:
+    except BaseException as caught:
+        exc = interruption(caught) or caught
         manifest.set_stage(
             spec.name, status="failed", error=_describe(exc), failed_utc=now_utc(), attempted_config=to_jsonable(config), **kept
         )
@@ -244,7 +245,7 @@ def run_stage(run: Run, spec: StageSpec, config, force: bool, report: Report, ma
         if isinstance(exc, OSError):  # a full disk, a file that cannot be read or written
             where = exc.filename or run.root / spec.name
             raise InputError(where, f"stage '{spec.name}' stopped: {exc.strerror or exc}; its previous output is kept") from None
-        raise
+        raise exc
     manifest.set_stage(spec.name, status="done", **_summary(record))
     if output is None or output["fingerprint"] != key:  # a forced re-run of the same inputs changes nothing downstream
         _mark_downstream_stale(run, manifest, spec.name, f"made from an earlier output of '{spec.name}'")

@@ -21,3 +21,13 @@ class Interrupted(BaseException):
     def __init__(self, signum: int):
         self.signum = int(signum)
         super().__init__(f"interrupted by {signal.Signals(self.signum).name}")
+
+
+def interruption(exc: BaseException) -> Interrupted | None:
+    """The :class:`Interrupted` behind ``exc``, if a signal is what ended the work. A signal handler
+    runs at the next Python call, and a C extension that makes one without checking it (numba's
+    boxing of a compiled function's arrays calls its unpickler) returns with the exception still
+    set: Python then raises a SystemError whose cause is the interruption."""
+    while isinstance(exc, SystemError) and exc.__cause__ is not None:
+        exc = exc.__cause__
+    return exc if isinstance(exc, Interrupted) else None

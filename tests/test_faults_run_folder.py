@@ -318,6 +318,27 @@ def test_a_signal_ends_with_one_line_and_keeps_the_previous_output(long_run, sig
     assert "interrupted" in json.loads((out / "run.json").read_text())["stages"]["simulate"]["error"]
 
 
+def test_a_signal_that_a_c_extension_wraps_in_a_systemerror_still_ends_as_interrupted(long_run, monkeypatch, capsys):
+    """A signal handled inside a Python call that a C extension makes and does not check (numba's
+    boxing of a compiled function's arrays calls its unpickler) comes out of the extension as a
+    SystemError caused by the interruption; CI met it once. It is still an interruption."""
+    from pipeline.cli import main
+    from stages.errors import Interrupted
+    from stages.simulate import actuation
+
+    def compiled_call_hit_by_sigterm(*args):
+        cause = Interrupted(signal.SIGTERM)
+        raise SystemError("CPUDispatcher(limited_commands) returned a result with an exception set") from cause
+
+    out, before = long_run
+    monkeypatch.setattr(actuation, "limited_commands", compiled_call_hit_by_sigterm)
+    assert main(["--quiet", "stage", "simulate", str(out), "--force"]) == 128 + signal.SIGTERM
+    assert capsys.readouterr().err.strip() == "reenact: interrupted"
+    assert folder_bytes(out / "simulate") == before
+    assert no_staging_left(out)
+    assert "interrupted" in json.loads((out / "run.json").read_text())["stages"]["simulate"]["error"]
+
+
 def test_kill_9_keeps_the_previous_output_and_the_next_command_cleans_up(long_run, cli):
     out, before = long_run
     assert start_and_hit(out, signal.SIGKILL).returncode == -signal.SIGKILL
