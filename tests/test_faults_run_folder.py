@@ -324,14 +324,14 @@ def test_a_signal_that_a_c_extension_wraps_in_a_systemerror_still_ends_as_interr
     SystemError caused by the interruption; CI met it once. It is still an interruption."""
     from pipeline.cli import main
     from stages.errors import Interrupted
-    from stages.simulate import actuation
+    from stages.simulate import servo
 
     def compiled_call_hit_by_sigterm(*args):
         cause = Interrupted(signal.SIGTERM)
-        raise SystemError("CPUDispatcher(limited_commands) returned a result with an exception set") from cause
+        raise SystemError("CPUDispatcher(servo_commands) returned a result with an exception set") from cause
 
     out, before = long_run
-    monkeypatch.setattr(actuation, "limited_commands", compiled_call_hit_by_sigterm)
+    monkeypatch.setattr(servo, "servo_commands", compiled_call_hit_by_sigterm)
     assert main(["--quiet", "stage", "simulate", str(out), "--force"]) == 128 + signal.SIGTERM
     assert capsys.readouterr().err.strip() == "reenact: interrupted"
     assert folder_bytes(out / "simulate") == before

@@ -107,13 +107,14 @@ class Actuation:
         self.grip_m_s2 = preset_array(presets, lambda p: USABLE_GRIP * p.tyre_friction * GRAVITY_M_S2)
         self.full_grip_m_s2 = preset_array(presets, lambda p: p.tyre_friction * GRAVITY_M_S2)
         self.wheelbase_m = preset_array(presets, "wheelbase_m")
+        self.limits = (self.max_steer_rad, self.max_steer_step_rad, self.wheelbase_m, self.full_grip_m_s2, self.mass_kg,
+                       self.wheel_radius_m, self.max_brake_nm, self.max_drive_nm)  # fmt: skip
+        """The preset arrays :func:`limited_commands` takes after the usable grip."""
 
     def command(self, steer_rad, force_n, hold_requested, speed_m_s, memory: np.ndarray, governor_share=1.0) -> Commands:
         """The commands within the limits; the steering angle reached is written to ``memory[STEER_SLOT]``."""
         return Commands(*limited_commands(
-            steer_rad, force_n, hold_requested, speed_m_s, memory[STEER_SLOT], self.grip_m_s2 * governor_share,
-            self.max_steer_rad, self.max_steer_step_rad, self.wheelbase_m, self.full_grip_m_s2, self.mass_kg,
-            self.wheel_radius_m, self.max_brake_nm, self.max_drive_nm,
+            steer_rad, force_n, hold_requested, speed_m_s, memory[STEER_SLOT], self.grip_m_s2 * governor_share, *self.limits
         ))  # fmt: skip
 
 

@@ -42,7 +42,15 @@ from pydantic import NonNegativeFloat, PositiveFloat
 
 from stages.config import stage_config
 from stages.geometry import wrap_angle
-from stages.simulate.actuation import Commands, GroupController, along_track_error_m, clamp, feedforward_force_n
+from stages.simulate.actuation import (
+    STEER_SLOT,
+    Commands,
+    GroupController,
+    along_track_error_m,
+    clamp,
+    feedforward_force_n,
+    limited_commands,
+)
 from stages.simulate.compiled import compiled
 from stages.simulate.fleet import VehicleStates
 from stages.simulate.world import World, WorldVehicle
@@ -92,35 +100,39 @@ class PDServo(GroupController):
             feedforward_force_n(ref, vehicle.preset),
         ])  # fmt: skip
 
-    def drive_force_n(self, k: int, s: VehicleStates, memory: np.ndarray) -> np.ndarray:
-        """Eq. 1 with damping, feed-forward and the timing integral (see the module docstring)."""
-        g = self.g
-        return eq1_drive_force_n(
-            self.table[k], s.x, s.y, s.speed, memory[TIMING_SLOT], self.mass_kg, self.lookahead_s, self.dt_s,
-            g.position_gain_1_s2, g.damping_gain_1_s, g.timing_gain_1_s3, g.timing_limit_m_s,
-        )  # fmt: skip
-
-    def steer_rad(self, k: int, s: VehicleStates, memory: np.ndarray) -> np.ndarray:
-        """Eq. 2 towards the front-axle target, less the reference's own chord angle, plus the trim."""
-        g = self.g
-        return eq2_steer_rad(
-            self.table[k], s.x, s.y, s.yaw, memory[CROSS_TRACK_SLOT], self.wheelbase_m, self.dt_s,
-            g.cross_track_gain_rad_m_s, g.cross_track_limit_m_s,
-        )  # fmt: skip
-
     def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
         """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""
-        hold = self.hold[k]
-        memory[TIMING_SLOT] = np.where(hold, 0.0, memory[TIMING_SLOT])
-        steer_rad, force_n = self.steer_rad(k, s, memory), self.drive_force_n(k, s, memory)
-        return self.actuation.command(steer_rad, force_n, hold, s.speed, memory, self.governor_share[k])
+        g, a = self.g, self.actuation
+        return Commands(*servo_commands(
+            self.table[k], self.hold[k], s.x, s.y, s.yaw, s.speed, memory, self.lookahead_s, self.dt_s,
+            g.position_gain_1_s2, g.damping_gain_1_s, g.timing_gain_1_s3, g.timing_limit_m_s,
+            g.cross_track_gain_rad_m_s, g.cross_track_limit_m_s, a.grip_m_s2 * self.governor_share[k], *a.limits,
+        ))  # fmt: skip
+
+
+@compiled
+def servo_commands(row, hold, x, y, yaw, speed, memory, lookahead_s, dt_s, position_gain_1_s2, damping_gain_1_s,
+                   timing_gain_1_s3, timing_limit_m_s, cross_track_gain_rad_m_s, cross_track_limit_m_s, grip_m_s2,
+                   *limits):
+    """:meth:`PDServo.command` in one call: eq. 2 and eq. 1 on the step's ``row`` of the table, then
+    the actuation limits (:func:`limited_commands`, ``limits`` as :attr:`Actuation.limits`); a held
+    vehicle's timing integral restarts at zero. ``memory`` is updated in place."""
+    max_steer_rad, max_steer_step_rad, wheelbase_m, full_grip_m_s2, mass_kg = limits[:5]
+    for i in range(len(x)):
+        if hold[i]:
+            memory[TIMING_SLOT, i] = 0.0
+    steer_rad = eq2_steer_rad(row, x, y, yaw, memory[CROSS_TRACK_SLOT], wheelbase_m, dt_s, cross_track_gain_rad_m_s,
+                              cross_track_limit_m_s)  # fmt: skip
+    force_n = eq1_drive_force_n(row, x, y, speed, memory[TIMING_SLOT], mass_kg, lookahead_s, dt_s, position_gain_1_s2,
+                                damping_gain_1_s, timing_gain_1_s3, timing_limit_m_s)  # fmt: skip
+    return limited_commands(steer_rad, force_n, hold, speed, memory[STEER_SLOT], grip_m_s2, *limits)
 
 
 @compiled
 def eq1_drive_force_n(row, x, y, speed, timing_memory, mass_kg, lookahead_s, dt_s, position_gain_1_s2,
                       damping_gain_1_s, timing_gain_1_s3, timing_limit_m_s):
-    """:meth:`PDServo.drive_force_n` on the step's ``row`` of the table, one column a vehicle
-    (``timing_memory`` updated in place)."""
+    """Eq. 1 with damping, feed-forward and the timing integral (see the module docstring) on the
+    step's ``row`` of the table, one column a vehicle (``timing_memory`` updated in place)."""
     force_n = np.empty(len(x))
     for i in range(len(x)):
         ref_x, ref_y, ref_v, c, sn = row[0, i], row[1, i], row[2, i], row[3, i], row[4, i]
@@ -138,8 +150,8 @@ def eq1_drive_force_n(row, x, y, speed, timing_memory, mass_kg, lookahead_s, dt_
 @compiled
 def eq2_steer_rad(row, x, y, yaw, cross_track_memory, wheelbase_m, dt_s, cross_track_gain_rad_m_s,
                   cross_track_limit_m_s):
-    """:meth:`PDServo.steer_rad` on the step's ``row`` of the table, one column a vehicle
-    (``cross_track_memory`` updated in place)."""
+    """Eq. 2 towards the front-axle target, less the reference's own chord angle, plus the trim, on
+    the step's ``row`` of the table, one column a vehicle (``cross_track_memory`` updated in place)."""
     steer_rad = np.empty(len(x))
     for i in range(len(x)):
         ref_x, ref_y, ref_cos, ref_sin = row[0, i], row[1, i], row[3, i], row[4, i]
