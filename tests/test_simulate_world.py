@@ -93,6 +93,20 @@ def test_a_rollout_from_a_state_saved_midway_continues_the_run_exactly(world):
     np.testing.assert_array_equal(rest.state, whole.state)
 
 
+@pytest.mark.parametrize("field, column", [("qpos", 0), ("qvel", 0)], ids=["position", "speed"])
+def test_reading_the_states_tells_a_non_finite_position_or_speed(world, field, column):
+    """What ends a rollout as diverged: a vehicle's x or its speed (from the velocity) not finite."""
+    data = mujoco.MjData(world.model)
+    world.load_state(data, world.start_state([0.0, 3.0, 0.0]))
+    states = np.empty((6, len(world)))
+    assert world.fleet.read_states(data, states)
+    np.testing.assert_array_equal(states, world.fleet.state_array(data))
+    assert states[4, 1] == pytest.approx(3.0, abs=0.05)
+    addresses = world.fleet.pose_qpos if field == "qpos" else world.fleet.root_dofs
+    getattr(data, field)[addresses[2, column]] = np.nan
+    assert not world.fleet.read_states(data, states)
+
+
 def _states_at(run, i: int) -> VehicleStates:
     return VehicleStates(*(np.array([getattr(d, f)[i] for d in run.drives]) for f in ("x", "y", "z", "yaw", "speed")),
                          np.array([d.yaw_rate_rad_s[i] for d in run.drives]))  # fmt: skip

@@ -97,7 +97,14 @@ class Fleet:
 
     def state_array(self, data: mujoco.MjData) -> np.ndarray:
         """(6, n): the rows of :class:`VehicleStates`."""
-        return reference_states(data.qpos, data.qvel, self.pose_qpos, self.root_dofs)
+        states = np.empty((6, len(self.pose_qpos)))
+        self.read_states(data, states)
+        return states
+
+    def read_states(self, data: mujoco.MjData, states: np.ndarray) -> bool:
+        """Fill ``states`` (6, n) as :meth:`state_array`; whether every position and speed is finite
+        (False: the physics diverged)."""
+        return reference_states(data.qpos, data.qvel, self.pose_qpos, self.root_dofs, states)
 
     def states(self, data: mujoco.MjData) -> VehicleStates:
         return VehicleStates(*self.state_array(data))
@@ -138,17 +145,18 @@ class Fleet:
 
 
 @compiled
-def reference_states(qpos, qvel, pose_qpos, root_dofs):
-    """(6, n): :meth:`Fleet.state_array` from ``qpos`` and ``qvel``; the yaw is the Z-Y-X one of the
-    free joint's quaternion, the speed the world velocity along it."""
-    states = np.empty((6, len(pose_qpos)))
+def reference_states(qpos, qvel, pose_qpos, root_dofs, states):
+    """:meth:`Fleet.read_states` on ``qpos`` and ``qvel``: the yaw is the Z-Y-X one of the free
+    joint's quaternion, the speed the world velocity along it."""
+    finite = True
     for i, (q, v) in enumerate(zip(pose_qpos, root_dofs)):
         qw, qx, qy, qz = qpos[q[3]], qpos[q[4]], qpos[q[5]], qpos[q[6]]
         yaw = np.arctan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
         speed = qvel[v[0]] * np.cos(yaw) + qvel[v[1]] * np.sin(yaw)
         states[0, i], states[1, i], states[2, i] = qpos[q[0]], qpos[q[1]], qpos[q[2]]
         states[3, i], states[4, i], states[5, i] = yaw, speed, qvel[v[5]]
-    return states
+        finite = finite and np.isfinite(states[0, i]) and np.isfinite(speed)
+    return finite
 
 
 @compiled

@@ -134,21 +134,14 @@ def obstacle_on_ground(ground: Ground, obstacle: ObstacleSpec) -> ObstacleSpec:
     return replace(obstacle, position=(x, y, float(ground.height_at(x, y))))
 
 
-def penetration_by_vehicle_m(data: mujoco.MjData, tyre_vehicle: np.ndarray, n_vehicles: int) -> np.ndarray:
-    """Per vehicle, the deepest current penetration (m, >= 0) of its tyres into the ground.
+@compiled
+def deepest_tyre_contacts_m(contact_geom, contact_dist, tyre_vehicle, n_vehicles):
+    """Per vehicle, the deepest current penetration (m, >= 0) of its tyres into the ground, from
+    the contacts' geom pairs and distances (``mjData.contact``'s ``geom`` and ``dist``).
 
     ``tyre_vehicle`` maps each geom id to its vehicle's index if it is a tyre, else to -1. Tyres
     touch nothing but the ground (collision bits), so every contact of a tyre is one with the ground.
     """
-    if not data.ncon:
-        return np.zeros(n_vehicles)
-    contact = data.contact
-    return deepest_tyre_contacts_m(contact.geom, contact.dist, tyre_vehicle, n_vehicles)
-
-
-@compiled
-def deepest_tyre_contacts_m(contact_geom, contact_dist, tyre_vehicle, n_vehicles):
-    """:func:`penetration_by_vehicle_m` over the contacts' geom pairs and distances."""
     deepest = np.zeros(n_vehicles + 1)  # the last entry collects the contacts of no tyre
     for geoms, dist in zip(contact_geom, contact_dist):
         vehicle = max(tyre_vehicle[geoms[0]], tyre_vehicle[geoms[1]])

@@ -25,13 +25,13 @@ import numpy as np
 
 from stages.simulate.actuation import STEER_SLOT, Commands
 from stages.simulate.bumpers import crush_from_slide_m
+from stages.simulate.compiled import compiled
 from stages.simulate.contacts import ContactMonitor
 from stages.simulate.fleet import VehicleStates
+from stages.simulate.ground import deepest_tyre_contacts_m
 from stages.simulate.world import RELEASED_SLOT, World
 from stages.trajectory import Trajectory
 
-X, SPEED = 0, 4
-"""Rows of :meth:`Fleet.state_array` that tell a diverged simulation."""
 STEER, TORQUE, PENETRATION, RELEASED = 6, 7, 8, 9
 """Rows of the log after the six state rows."""
 AfterContact = Literal["brake", "roll", "hold"]
@@ -120,6 +120,18 @@ def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int,
         memory[RELEASED_SLOT, monitor.observe(data, k * world.nstep + i)] = 1.0
 
 
+@compiled
+def log_step(row, parts_row, steer, torque, released, contact_geom, contact_dist, tyre_vehicle, qpos, part_qpos):
+    """After a control step's physics, its row of the log (the state rows are already there) and
+    the bumper parts' slide and turn (``part_qpos`` the parts' qpos addresses, ``parts_row`` alike)."""
+    penetration = deepest_tyre_contacts_m(contact_geom, contact_dist, tyre_vehicle, len(steer))
+    for v in range(len(steer)):
+        row[STEER, v], row[TORQUE, v], row[PENETRATION, v], row[RELEASED, v] = steer[v], torque[v], penetration[v], released[v]
+    parts, addresses = parts_row.reshape(parts_row.size), part_qpos.reshape(part_qpos.size)
+    for i in range(len(addresses)):
+        parts[i] = qpos[addresses[i]]
+
+
 def rollout(
     world: World,
     state: np.ndarray,
@@ -146,8 +158,8 @@ def rollout(
     done, diverged = 0, False
     near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
     for k in range(first, stop):
-        s = fleet.state_array(data)
-        if not np.isfinite(s[X : SPEED + 1 : SPEED - X]).all():  # a view: the two rows, no copy
+        s = log[done, :STEER]  # the state is read into its row of the log
+        if not fleet.read_states(data, s):
             diverged = True
             break
         released, held_steer = memory[RELEASED_SLOT] > 0, memory[STEER_SLOT].copy()
@@ -162,10 +174,9 @@ def rollout(
             near, clear_steps = world.crash_watch(data, s[3])
             look_at = k + clear_steps
         _physics(world, data, monitor, k, memory, near)
-        row = log[done]
-        row[:STEER] = s
-        row[STEER], row[TORQUE], row[PENETRATION], row[RELEASED] = steer, torque, world.penetration_m(data), released
-        parts[done] = data.qpos[world.bumpers.part_qpos]
+        contact = data.contact
+        log_step(log[done], parts[done], steer, torque, released, contact.geom, contact.dist, world.tyre_vehicle, data.qpos,
+                 world.bumpers.part_qpos)  # fmt: skip
         done += 1
     monitor.close(data)
     t_s, log, parts = world.t_s(first, first + done), log[:done], parts[:done]

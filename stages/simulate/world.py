@@ -35,7 +35,7 @@ from scipy.spatial import cKDTree
 from stages.scene import ObstacleSpec
 from stages.simulate import bumpers
 from stages.simulate.fleet import Fleet
-from stages.simulate.ground import Ground, obstacle_on_ground, penetration_by_vehicle_m, scene_ground
+from stages.simulate.ground import Ground, obstacle_on_ground, scene_ground
 from stages.simulate.presets import VehiclePreset, preset_array
 from stages.simulate.reference import Reference
 from stages.simulate.vehicle import CRASH_FRICTION, BrakeMode, world_mjcf
@@ -278,10 +278,6 @@ class World:
     def memory(self, data: mujoco.MjData) -> np.ndarray:
         """(MEMORY_SLOTS, n): the controllers' memory, a view of ``data.userdata``."""
         return data.userdata[: MEMORY_SLOTS * len(self)].reshape(MEMORY_SLOTS, len(self))
-
-    def penetration_m(self, data: mujoco.MjData) -> np.ndarray:
-        """Per vehicle, its tyres' deepest current penetration into the ground (m)."""
-        return penetration_by_vehicle_m(data, self.tyre_vehicle, len(self))
 
     def start_state(self, speeds_m_s: Sequence[float]) -> np.ndarray:
         """The state at the clock's start: every vehicle at its reference's first pose, settled.
