@@ -106,18 +106,21 @@ def _release(world: World, after_contact: AfterContact, released: np.ndarray, he
     torque[released] = -world.fleet.max_brake_nm.sum(axis=1)[released] if braking else 0.0
 
 
-def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int, memory: np.ndarray, near: np.ndarray) -> None:
-    """One control step of physics with the vehicles ``near`` a crash watched; vehicles in a
-    crash contact are marked released."""
-    world.bumpers.harden(world.model, data, near)
-    if not (near.any() or monitor.open):  # nothing can touch within the step: no need to watch
+def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int, memory: np.ndarray, near: np.ndarray,
+             any_near: bool) -> bool:
+    """One control step of physics with the vehicles ``near`` a crash watched (``any_near``: one
+    is); vehicles in a crash contact are marked released. Whether the step was watched."""
+    if any_near or world.bumpers.yielding:
+        world.bumpers.harden(world.model, data, near)
+    if not (any_near or monitor.open):  # nothing can touch within the step: no need to watch
         mujoco.mj_step(world.model, data, nstep=world.nstep)
-        return
+        return False
     for i in range(world.nstep):
         mujoco.mj_step(world.model, data)
-        if near.any():
+        if any_near:
             world.bumpers.harden(world.model, data, near)
         memory[RELEASED_SLOT, monitor.observe(data, k * world.nstep + i)] = 1.0
+    return True
 
 
 @compiled
@@ -157,27 +160,33 @@ def rollout(
     monitor = ContactMonitor(world)
     done, diverged = 0, False
     near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
+    any_near, released = False, memory[RELEASED_SLOT] > 0
+    any_released = bool(released.any())  # it changes only in a watched step; until then none are
     for k in range(first, stop):
         s = log[done, :STEER]  # the state is read into its row of the log
         if not fleet.read_states(data, s):
             diverged = True
             break
-        released, held_steer = memory[RELEASED_SLOT] > 0, memory[STEER_SLOT].copy()
+        if any_released:
+            released, held_steer = memory[RELEASED_SLOT] > 0, memory[STEER_SLOT].copy()
         for controller, idx in groups:
             mem = memory[:, idx]
             steer[idx], torque[idx], hold[idx] = controller.command(k, VehicleStates(*s[:, idx]), mem)
-            memory[:, idx] = mem
-        _release(world, after_contact, released, held_steer, memory, steer, torque, hold)
+            if not isinstance(idx, slice):  # a copy, not a view
+                memory[:, idx] = mem
+        if any_released:
+            _release(world, after_contact, released, held_steer, memory, steer, torque, hold)
         fleet.apply(data, steer, torque, hold)
         world.set_collisions(k)
         if k >= look_at:
             near, clear_steps = world.crash_watch(data, s[3])
-            look_at = k + clear_steps
-        _physics(world, data, monitor, k, memory, near)
+            any_near, look_at = bool(near.any()), k + clear_steps
+        watched = _physics(world, data, monitor, k, memory, near, any_near)
         contact = data.contact
         log_step(log[done], parts[done], steer, torque, released, contact.geom, contact.dist, world.tyre_vehicle, data.qpos,
                  world.bumpers.part_qpos)  # fmt: skip
         done += 1
+        any_released = any_released or (watched and bool((memory[RELEASED_SLOT] > 0).any()))
     monitor.close(data)
     t_s, log, parts = world.t_s(first, first + done), log[:done], parts[:done]
     parts[:, 0] = crush_from_slide_m(parts[:, 0])
