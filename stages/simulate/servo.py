@@ -87,6 +87,11 @@ class PDServo(GroupController):
         self.lookahead_s = lookahead_s
         self.dt_s = world.dt_s
         super().__init__(world, vehicles, lookahead_s)
+        self.governor_grip_m_s2 = self.actuation.grip_m_s2 * self.governor_share
+        """(n_steps, vehicles): the grip governor's threshold at each step."""
+        self.constants = (lookahead_s, self.dt_s, gains.position_gain_1_s2, gains.damping_gain_1_s, gains.timing_gain_1_s3,
+                          gains.timing_limit_m_s, gains.cross_track_gain_rad_m_s, gains.cross_track_limit_m_s)  # fmt: skip
+        """:func:`servo_commands`' arguments after the memory: the look-ahead, the step and the gains."""
 
     def per_sample(self, vehicle: WorldVehicle) -> np.ndarray:
         ref = vehicle.reference
@@ -102,11 +107,9 @@ class PDServo(GroupController):
 
     def command(self, k: int, s: VehicleStates, memory: np.ndarray) -> Commands:
         """Commands at control step ``k``; ``memory`` (MEMORY_SLOTS rows, one column a vehicle) is updated."""
-        g, a = self.g, self.actuation
         return Commands(*servo_commands(
-            self.table[k], self.hold[k], s.x, s.y, s.yaw, s.speed, memory, self.lookahead_s, self.dt_s,
-            g.position_gain_1_s2, g.damping_gain_1_s, g.timing_gain_1_s3, g.timing_limit_m_s,
-            g.cross_track_gain_rad_m_s, g.cross_track_limit_m_s, a.grip_m_s2 * self.governor_share[k], *a.limits,
+            self.table[k], self.hold[k], s.x, s.y, s.yaw, s.speed, memory, *self.constants, self.governor_grip_m_s2[k],
+            *self.actuation.limits,
         ))  # fmt: skip
 
 
