@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 
-import mujoco
 import numpy as np
 from scipy.interpolate import RegularGridInterpolator
 from scipy.spatial import cKDTree
@@ -49,14 +49,17 @@ class Ground:
         grid = RegularGridInterpolator((np.linspace(lo[1], hi[1], rows), np.linspace(lo[0], hi[0], cols)), self.heights_m)
         return grid(np.stack([np.clip(y, lo[1], hi[1]), np.clip(x, lo[0], hi[0])], axis=-1)).reshape(np.shape(x))
 
+    @cached_property
     def mjcf_asset(self) -> str:
-        """The ``<hfield>`` asset element (empty for a plane)."""
+        """The ``<hfield>`` asset element (empty for a plane). Kept: a scene's worlds (the scene's,
+        each vehicle's alone for the optimiser) share the ground, and its text is 0.2 s of work for a
+        grid of 280 000 cells."""
         if self.is_flat:
             return ""
         h = self.heights_m
         span = max(float(h.max() - h.min()), 1e-6)
         # MJCF lists elevation rows from the top (+y) down; MuJoCo normalises them to [0, 1].
-        values = " ".join(f"{v:.4f}" for v in (h[::-1] - h.min()).ravel())
+        values = " ".join(["%.4f"] * h.size) % tuple((h[::-1] - h.min()).ravel().tolist())
         rx, ry = self.half_size_xy_m
         return (
             f'<hfield name="{GROUND_GEOM}" nrow="{h.shape[0]}" ncol="{h.shape[1]}" '

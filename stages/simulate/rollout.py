@@ -124,7 +124,7 @@ def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int,
 
 
 @compiled
-def log_step(row, parts_row, steer, torque, released, contact_geom, contact_dist, tyre_vehicle, qpos, part_qpos):
+def log_step(row, parts_row, steer, torque, released, contact_geom, contact_dist, tyre_vehicle, part_qpos, qpos):
     """After a control step's physics, its row of the log (the state rows are already there) and
     the bumper parts' slide and turn (``part_qpos`` the parts' qpos addresses, ``parts_row`` alike)."""
     penetration = deepest_tyre_contacts_m(contact_geom, contact_dist, tyre_vehicle, len(steer))
@@ -161,6 +161,7 @@ def rollout(
     done, diverged = 0, False
     near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
     any_near, released = False, memory[RELEASED_SLOT] > 0
+    addresses = world.tyre_vehicle, world.bumpers.part_qpos
     any_released = bool(released.any())  # it changes only in a watched step; until then none are
     for k in range(first, stop):
         s = log[done, :STEER]  # the state is read into its row of the log
@@ -183,8 +184,7 @@ def rollout(
             any_near, look_at = bool(near.any()), k + clear_steps
         watched = _physics(world, data, monitor, k, memory, near, any_near)
         contact = data.contact
-        log_step(log[done], parts[done], steer, torque, released, contact.geom, contact.dist, world.tyre_vehicle, data.qpos,
-                 world.bumpers.part_qpos)  # fmt: skip
+        log_step(log[done], parts[done], steer, torque, released, contact.geom, contact.dist, *addresses, data.qpos)
         done += 1
         any_released = any_released or (watched and bool((memory[RELEASED_SLOT] > 0).any()))
     monitor.close(data)

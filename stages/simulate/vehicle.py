@@ -250,7 +250,7 @@ def world_mjcf(
     <material name="frame" rgba="0.5 0.5 0.5 1"/>
     <material name="tyre" rgba="0.08 0.08 0.08 1"/>
     <material name="obstacle" rgba="0.55 0.5 0.45 1"/>
-    {ground.mjcf_asset()}
+    {ground.mjcf_asset}
   </asset>
   <worldbody>
     <light pos="0 0 100" dir="0 0 -1" directional="true"/>
