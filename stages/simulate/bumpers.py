@@ -92,7 +92,7 @@ class Bumpers:
         """``user_offset``: where in ``mjData.userdata`` the parts' sets begin (SET_ROWS x n x 6)."""
         self.user_offset = user_offset
         self.yielding = True
-        """Whether some part's yield may be on in the model (so the next call must set them)."""
+        """Whether some part's yield may be on in the model (so a rollout sets them after each physics step)."""
         slide = [[model.joint(f"{name}{part}_slide") for part in PART_NAMES] for name in prefixes]
         turn = [[model.joint(f"{name}{part}_turn") for part in PART_NAMES] for name in prefixes]
         self.slide_qpos = np.array([[j.qposadr[0] for j in row] for row in slide]).reshape(-1, len(PART_NAMES))
@@ -124,9 +124,8 @@ class Bumpers:
         """Switch on the yield of the parts of the vehicles ``near`` a crash (bool, one entry a
         vehicle) at ``w (A + B C)`` for their crush, and move their set to where they are; switch
         it off for the rest, whose hold spring keeps them at their set. Model parameters that
-        follow the state: every rollout sets them on loading a state and after each physics step."""
-        if not (near.any() or self.yielding):
-            return  # nothing near now or before: the parameters stand as they are
+        follow the state: every rollout sets them on loading a state and after each physics step
+        with a vehicle near or :attr:`yielding` (else they stand as they are)."""
         self.yielding = bool(near.any())
         force = np.where(near[:, None], self.yield_n + self.hardening_n_m * self.crush_m(data), 0.0)
         model.dof_frictionloss[self.slide_dofs] = force

@@ -232,7 +232,6 @@ class World:
     def load_state(self, data: mujoco.MjData, state: np.ndarray) -> None:
         mujoco.mj_setState(self.model, data, state, STATE_SPEC)
         # the bumpers' yields and spring rests are model parameters that follow the state: all set anew
-        self.bumpers.yielding = True
         self.bumpers.harden(self.model, data, self.near_crash(data))
 
     def near_crash(self, data: mujoco.MjData, yaw: np.ndarray | None = None) -> np.ndarray:
