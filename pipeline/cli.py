@@ -2,8 +2,9 @@
 
 Every way a command can end is decided in :func:`main`: a bad input or an unusable output folder is
 one line ``reenact: error: <file>: <problem>`` and exit 2; Ctrl-C and SIGTERM are
-``reenact: interrupted`` and exit 130 / 143; a bug is one line pointing at a log holding the
-traceback, and exit 1. No traceback reaches the terminal.
+``reenact: interrupted`` and exit 130 / 143 (once the work is done, in the interpreter's teardown,
+they change nothing: :func:`entry`); a bug is one line pointing at a log holding the traceback, and
+exit 1. No traceback reaches the terminal.
 """
 from __future__ import annotations
 
@@ -257,7 +258,13 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def entry() -> None:
-    sys.exit(main())
+    code = main()
+    # The work is over and its outputs complete: a signal in the interpreter's teardown (0.4 s of
+    # C-level finalisation after a simulate) would kill the process without a word; it exits with
+    # the work's own code instead.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, signal.SIG_IGN)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

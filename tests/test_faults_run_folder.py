@@ -339,6 +339,22 @@ def test_a_signal_that_a_c_extension_wraps_in_a_systemerror_still_ends_as_interr
     assert "interrupted" in json.loads((out / "run.json").read_text())["stages"]["simulate"]["error"]
 
 
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_a_signal_after_the_work_is_done_leaves_its_exit_code(signum):
+    """A signal in the interpreter's teardown (an exit handler sends it here) neither kills the
+    process nor changes what the command's own outcome was."""
+    teardown_hit = (
+        "import atexit, os, sys, time\n"
+        f"atexit.register(lambda: (os.kill(os.getpid(), {int(signum)}), time.sleep(0.2)))\n"
+        "sys.argv = ['reenact', '--version']\n"
+        "from pipeline.cli import entry\n"
+        "entry()\n"
+    )
+    result = subprocess.run([sys.executable, "-c", teardown_hit], capture_output=True, text=True, timeout=60)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.startswith("reenact 0.") and result.stderr == ""
+
+
 def test_kill_9_keeps_the_previous_output_and_the_next_command_cleans_up(long_run, cli):
     out, before = long_run
     assert start_and_hit(out, signal.SIGKILL).returncode == -signal.SIGKILL
