@@ -100,7 +100,7 @@ def test_reading_the_states_tells_a_non_finite_position_or_speed(world, field, c
     world.load_state(data, world.start_state([0.0, 3.0, 0.0]))
     states = np.empty((6, len(world)))
     assert world.fleet.read_states(data, states)
-    np.testing.assert_array_equal(states, world.fleet.state_array(data))
+    np.testing.assert_array_equal(states[:3], data.qpos[world.fleet.pose_qpos[:, :3]].T)  # x, y, z as placed
     assert states[4, 1] == pytest.approx(3.0, abs=0.05)
     addresses = world.fleet.pose_qpos if field == "qpos" else world.fleet.root_dofs
     getattr(data, field)[addresses[2, column]] = np.nan

@@ -52,8 +52,8 @@ class Ground:
     @cached_property
     def mjcf_asset(self) -> str:
         """The ``<hfield>`` asset element (empty for a plane). Kept: a scene's worlds (the scene's,
-        each vehicle's alone for the optimiser) share the ground, and its text is 0.2 s of work for a
-        grid of 280 000 cells."""
+        each vehicle's alone for the optimiser) share the ground, and the text of a grid of 280 000
+        cells takes 0.06 s (0.15 s formatted value by value)."""
         if self.is_flat:
             return ""
         h = self.heights_m

@@ -120,7 +120,7 @@ def servo_commands(row, hold, x, y, yaw, speed, memory, lookahead_s, dt_s, posit
     """:meth:`PDServo.command` in one call: eq. 2 and eq. 1 on the step's ``row`` of the table, then
     the actuation limits (:func:`limited_commands`, ``limits`` as :attr:`Actuation.limits`); a held
     vehicle's timing integral restarts at zero. ``memory`` is updated in place."""
-    wheelbase_m, mass_kg = limits[2], limits[4]
+    _, _, wheelbase_m, _, mass_kg, _, _, _ = limits  # in the order of Actuation.limits
     for i in range(len(x)):
         if hold[i]:
             memory[TIMING_SLOT, i] = 0.0
