@@ -235,9 +235,9 @@ def test_a_second_after_contact_each_crashed_car_heads_within_10_deg_of_the_trut
     if clip.name == "curvy_road":
         pytest.skip("no contact to head away from: the sideswipe is missed (the strict xfail of the crash test above)")
     if clip.name == "intersection":
-        request.applymarker(pytest.mark.xfail(strict=True, reason="the struck ego spins too fast after the side impact: "
-                                              "17 deg off here, 35 deg on the true inputs; it passed while the fused "
-                                              "speed at contact was 0.2 m/s low"))  # fmt: skip
+        request.applymarker(pytest.mark.xfail(strict=True, reason="the struck ego spins too fast after the side impact "
+                                              "(13 deg off here, 20 on the true inputs) and the SUV's skid, its load "
+                                              "on its front wheels, turns it 12 deg short of the truth's quarter loads"))  # fmt: skip
     figures = crash_errors(clip, run)
     assert all(figures[name]["heading_error_after_deg"] <= 10.0 for name in crash_facts(clip)["vehicles"]), figures
 

@@ -51,8 +51,8 @@ def test_first_contact_when_the_noses_meet_by_the_input(braking):
     event = scene.collisions[0]
     assert event["bodies"] == ["striker", "lead"]
     assert event["t_first_contact_s"] == pytest.approx(CONTACT_S, abs=0.02)
-    # a crash pulse, with the few knocks of the two braking cars after it (the last at 0.33 s)
-    assert event["t_first_contact_s"] < event["t_pulse_end_s"] < event["t_first_contact_s"] + 0.35
+    # a crash pulse, with the few knocks of the two skidding cars after it (the last at 0.37 s)
+    assert event["t_first_contact_s"] < event["t_pulse_end_s"] < event["t_first_contact_s"] + 0.4
     assert event["t_separation_s"] >= event["t_pulse_end_s"]  # braking together, they stay in touch a while
     assert {g.split("/")[1].rsplit("_", 1)[0] for g in event["geoms"]} == {"bumper_front", "bumper_rear"}
     assert all(g.startswith("striker/bumper_front") or g.startswith("lead/bumper_rear") for g in event["geoms"])

@@ -90,8 +90,9 @@ def test_a_second_after_contact_the_crashed_cars_are_where_the_truth_has_them(tr
 @pytest.mark.slow
 def test_a_second_after_contact_the_crashed_cars_head_as_the_truth_has_them(true_scene, request):
     if true_scene[0].name == "intersection":
-        request.applymarker(pytest.mark.xfail(strict=True, reason="a second after contact the ego heads 35 deg off "
-                                              "(it spins too fast after the side impact)"))  # fmt: skip
+        request.applymarker(pytest.mark.xfail(strict=True, reason="a second after contact the ego heads 20 deg off "
+                                              "(it spins too fast after the side impact) and the SUV 12.5 (its "
+                                              "skid loads its front wheels; the truth's planar slide does not)"))  # fmt: skip
     for name, sim, true, t in _a_second_after_contact(true_scene):
         off_deg = np.degrees(np.interp(t, sim.t_s, np.unwrap(sim.yaw)) - np.interp(t, true.t_s, np.unwrap(true.yaw)))
         assert abs((off_deg + 180) % 360 - 180) <= 10.0, name
@@ -101,8 +102,8 @@ def test_a_second_after_contact_the_crashed_cars_head_as_the_truth_has_them(true
 def test_delta_v_and_pdof_on_the_true_inputs_are_the_truths(true_scene, request):
     clip, vehicles, out, truth = true_scene
     if clip.name == "curvy_road":
-        request.applymarker(pytest.mark.xfail(strict=True, reason="sideswipe: the truth's shells slide along each other in "
-                                              "eleven pulses, ours part after one (delta-V 46 % low)"))  # fmt: skip
+        request.applymarker(pytest.mark.xfail(strict=True, reason="sideswipe: delta-V 29 % high (our shells slide along "
+                                              "each other for 0.14 s, the truth's for 0.18 s in eleven pulses)"))  # fmt: skip
     first = out.collisions[0]
     for name in truth["vehicles"]:
         mine, theirs = first["vehicles"][name], truth["impacts"][name]

@@ -9,9 +9,10 @@ open at the split is reported by both halves as two).
 
 Release at contact (DESIGN.md "Release at contact"): after every physics step the crash contacts
 are read (:mod:`contacts`); from a vehicle's first one its driver no longer follows the input but
-does what ``after_contact`` says: ``brake`` (every wheel locked, steering held), ``roll`` (no torque,
-steering held) or ``hold`` (keep following, for comparison). A world with fewer than two crash
-bodies, or with no two bodies near each other (``world.NEAR_CRASH_M``), is stepped ``nstep`` at a
+does what ``after_contact`` says: ``brake`` (every wheel locked, steering held: the car skids,
+:mod:`skid`, its friction following every physics step), ``roll`` (no torque, steering held) or
+``hold`` (keep following, for comparison). A world with fewer than two crash bodies, or with no
+two bodies near each other (``world.NEAR_CRASH_M``) and none skidding, is stepped ``nstep`` at a
 time, unwatched.
 """
 from __future__ import annotations
@@ -107,20 +108,25 @@ def _release(world: World, after_contact: AfterContact, released: np.ndarray, he
 
 
 def _physics(world: World, data: mujoco.MjData, monitor: ContactMonitor, k: int, memory: np.ndarray, near: np.ndarray,
-             any_near: bool) -> bool:
+             any_near: bool, skid: bool) -> bool:
     """One control step of physics with the vehicles ``near`` a crash watched (``any_near``: one
-    is); vehicles in a crash contact are marked released. Whether the step was watched."""
+    is); vehicles in a crash contact are marked released, and with ``skid`` the released ones
+    skid (:mod:`skid`: its forces follow every physics step). Whether the step was watched."""
     if any_near or world.bumpers.yielding:
         world.bumpers.harden(world.model, data, near)
-    if not (any_near or monitor.open):  # nothing can touch within the step: no need to watch
+    watch = any_near or monitor.open
+    if not (watch or (skid and world.skid.on.any())):  # nothing can touch or skid within the step
         mujoco.mj_step(world.model, data, nstep=world.nstep)
         return False
     for i in range(world.nstep):
         mujoco.mj_step(world.model, data)
         if any_near:
             world.bumpers.harden(world.model, data, near)
-        memory[RELEASED_SLOT, monitor.observe(data, k * world.nstep + i)] = 1.0
-    return True
+        if watch:
+            memory[RELEASED_SLOT, monitor.observe(data, k * world.nstep + i)] = 1.0
+        if skid:
+            world.skid.follow(world.model, data, memory[RELEASED_SLOT] > 0)
+    return watch
 
 
 @compiled
@@ -161,6 +167,8 @@ def rollout(
     done, diverged = 0, False
     near, look_at = np.zeros(n, bool), first if monitor.active else stop  # a lone vehicle is never near
     any_near, released = False, memory[RELEASED_SLOT] > 0
+    skid = after_contact == "brake"
+    world.skid.set(world.model, data, released & skid)
     addresses = world.tyre_vehicle, world.bumpers.part_qpos
     any_released = bool(released.any())  # it changes only in a watched step; until then none are
     for k in range(first, stop):
@@ -182,7 +190,7 @@ def rollout(
         if k >= look_at:
             near, clear_steps = world.crash_watch(data, s[3])
             any_near, look_at = bool(near.any()), k + clear_steps
-        watched = _physics(world, data, monitor, k, memory, near, any_near)
+        watched = _physics(world, data, monitor, k, memory, near, any_near, skid)
         contact = data.contact
         log_step(log[done], parts[done], steer, torque, released, contact.geom, contact.dist, *addresses, data.qpos)
         done += 1

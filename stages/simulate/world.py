@@ -35,9 +35,10 @@ from scipy.spatial import cKDTree
 from stages.scene import ObstacleSpec
 from stages.simulate import bumpers
 from stages.simulate.fleet import Fleet
-from stages.simulate.ground import Ground, obstacle_on_ground, scene_ground
+from stages.simulate.ground import GROUND_GEOM, Ground, obstacle_on_ground, scene_ground
 from stages.simulate.presets import VehiclePreset, preset_array
 from stages.simulate.reference import Reference
+from stages.simulate.skid import Skid
 from stages.simulate.vehicle import CRASH_FRICTION, BrakeMode, world_mjcf
 
 DEFAULT_TIMESTEP_S = 0.002
@@ -141,6 +142,7 @@ class World:
         self.tyre_vehicle = np.full(self.model.ngeom, -1)
         """Per geom id, the index of the vehicle whose tyre it is, else -1."""
         self.tyre_vehicle[self.fleet.tyre_geoms] = np.arange(len(refs))[:, None]
+        self.skid = Skid(self.model, self.fleet.tyre_geoms, self.tyre_vehicle, self.model.geom(GROUND_GEOM).id)
         self.crash_geoms = np.array([[self.model.geom(f"{v.name}/{part}").id for part in CRASH_PARTS] for v in self.vehicles])
         """(n, len(CRASH_PARTS)): each vehicle's crash geom ids."""
         self.obstacle_geoms = np.array([self.model.geom(f"obstacle/{o.name}").id for o in self.obstacles], dtype=int)
