@@ -290,6 +290,7 @@ class World:
         data = mujoco.MjData(self.model)
         fleet, n = self.fleet, len(self)
         self.set_collisions(0)  # lead-ins may start inside each other
+        self.skid.set(self.model, data, np.zeros(n, bool))  # no one released yet: every tyre rolls
         x, y, z, yaw = (np.array([getattr(v.reference, c)[0] for v in self.vehicles]) for c in ("x", "y", "z", "yaw"))
         fleet.spawn(data, x, y, z, yaw, np.zeros(n))
         fleet.apply(data, np.zeros(n), np.zeros(n), np.ones(n, bool))
