@@ -89,9 +89,7 @@ def skid_wrenches(xfrc, contact_geom, contact_pos, contact_frame, contact_efc, e
             for b in uprights[v]:
                 xfrc[b, :] = 0.0
     for c in range(len(contact_geom)):
-        tyre, sign = contact_geom[c, 1], 1.0  # the normal points from geom 0 to geom 1
-        if vehicle_of_geom[tyre] < 0:
-            tyre, sign = contact_geom[c, 0], -1.0
+        tyre = contact_geom[c, 1] if vehicle_of_geom[contact_geom[c, 1]] >= 0 else contact_geom[c, 0]
         v = vehicle_of_geom[tyre]
         if v < 0 or not skidding[v] or contact_efc[c] < 0:
             continue
@@ -99,7 +97,7 @@ def skid_wrenches(xfrc, contact_geom, contact_pos, contact_frame, contact_efc, e
         if normal_n <= 0.0:
             continue
         b = upright_of_geom[tyre]
-        n = sign * contact_frame[c, :3]
+        n = contact_frame[c, :3]  # the contact normal (either way: only the plane across it counts)
         velocity = cvel[b, 3:] + np.cross(cvel[b, :3], contact_pos[c] - subtree_com[body_rootid[b]])
         sliding = velocity - (velocity @ n) * n
         force = -friction[v] * normal_n / max(np.sqrt(sliding @ sliding), CREEP_M_S) * sliding
