@@ -7,7 +7,7 @@ The friction is applied here as a force, not left to MuJoCo's tyre contacts: MuJ
 model is convex, and a contact that slides fast pushes its bodies apart. A sedan set sliding
 sideways at 6.6 m/s on locked wheels hops on its tyres (wheels up to 8 mm off the ground, on
 average 0.7 of its 4 tyres in contact), and its yaw decelerates at 23 deg/s^2 where Coulomb
-friction on four tyres gives 52 (with the forces here 57; spinning in place 401 against 426).
+friction on four tyres gives 52 (with the forces here 57; spinning in place 408 against 426).
 The lift grows with the sliding speed (0.3 mm at 0.5 m/s, 1.2 at 2, 3.9 at 4); tyre damping,
 impratio 1, pyramidal cones and noslip iterations left it as it was. A skidding vehicle's tyre
 contacts carry the normal force alone (condim 1, with priority over the ground so that the
