@@ -236,8 +236,8 @@ def test_a_second_after_contact_each_crashed_car_heads_within_10_deg_of_the_trut
         pytest.skip("no contact to head away from: the sideswipe is missed (the strict xfail of the crash test above)")
     if clip.name == "intersection":
         request.applymarker(pytest.mark.xfail(strict=True, reason="the struck ego spins too fast after the side impact "
-                                              "(13 deg off here, 20 on the true inputs) and the SUV's skid, its load "
-                                              "on its front wheels, turns it 12 deg short of the truth's quarter loads"))  # fmt: skip
+                                              "(13 deg off here, 20 on the true inputs), and the SUV's skid, loading "
+                                              "its front wheels, turns it 12 deg more than the truth's quarter loads"))  # fmt: skip
     figures = crash_errors(clip, run)
     assert all(figures[name]["heading_error_after_deg"] <= 10.0 for name in crash_facts(clip)["vehicles"]), figures
 
