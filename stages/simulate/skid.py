@@ -99,7 +99,7 @@ def skid_wrenches(xfrc, contact_geom, contact_pos, contact_frame, contact_efc, e
         b = upright_of_geom[tyre]
         n = contact_frame[c, :3]  # the contact normal (either way: only the plane across it counts)
         velocity = cvel[b, 3:] + np.cross(cvel[b, :3], contact_pos[c] - subtree_com[body_rootid[b]])
-        sliding = velocity - (velocity @ n) * n
+        sliding = velocity - (velocity[0] * n[0] + velocity[1] * n[1] + velocity[2] * n[2]) * n
         force = -friction[v] * normal_n / max(np.sqrt(sliding @ sliding), CREEP_M_S) * sliding
         xfrc[b, :3] += force
         xfrc[b, 3:] += np.cross(contact_pos[c] - xipos[b], force)
