@@ -80,6 +80,12 @@ def _a_second_after_contact(true_scene):
         yield name, sim, true, min(t_s, sim.t_s[-1], true.t_s[-1])
 
 
+def _heading_off_deg(sim, true, t_s: float) -> float:
+    """How far, in degrees, a simulated vehicle's heading is off the truth's at ``t_s``."""
+    off_deg = np.degrees(np.interp(t_s, sim.t_s, np.unwrap(sim.yaw)) - np.interp(t_s, true.t_s, np.unwrap(true.yaw)))
+    return abs((off_deg + 180) % 360 - 180)
+
+
 @pytest.mark.slow
 def test_a_second_after_contact_the_crashed_cars_are_where_the_truth_has_them(true_scene):
     for name, sim, true, t in _a_second_after_contact(true_scene):
@@ -94,8 +100,16 @@ def test_a_second_after_contact_the_crashed_cars_head_as_the_truth_has_them(true
                                               "(it spins too fast after the side impact) and the SUV 12.5 (its "
                                               "skid loads its front wheels; the truth's planar slide does not)"))  # fmt: skip
     for name, sim, true, t in _a_second_after_contact(true_scene):
-        off_deg = np.degrees(np.interp(t, sim.t_s, np.unwrap(sim.yaw)) - np.interp(t, true.t_s, np.unwrap(true.yaw)))
-        assert abs((off_deg + 180) % 360 - 180) <= 10.0, name
+        assert _heading_off_deg(sim, true, t) <= 10.0, name
+
+
+@pytest.mark.slow
+def test_a_second_after_contact_no_crashed_car_heads_more_than_25_deg_off_the_truth(true_scene):
+    """The guard below the issue's 10 deg (the strict xfail above): before the skid
+    (stages/simulate/skid.py) intersection's struck ego lifted off its tyres after the side impact
+    and headed 35.6 deg off; skidding on them, 19.7."""
+    for name, sim, true, t in _a_second_after_contact(true_scene):
+        assert _heading_off_deg(sim, true, t) <= 25.0, name
 
 
 @pytest.mark.slow
