@@ -5,6 +5,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from test_simulate_crash import _line
+from test_simulate_world import DT_S
 
 from stages.simulate.leadin import LeadIn
 from stages.simulate.presets import PRESETS
@@ -12,23 +14,10 @@ from stages.simulate.rollout import rollout
 from stages.simulate.servo import PDServo
 from stages.simulate.simulation import reference_for
 from stages.simulate.vehicle import GRAVITY_M_S2
-from stages.simulate.world import (
-    DEFAULT_CONTROL_RATE_HZ,
-    DEFAULT_TIMESTEP_S,
-    World,
-    WorldVehicle,
-    physics_steps_per_control,
-)
-from stages.trajectory import Trajectory
+from stages.simulate.world import DEFAULT_TIMESTEP_S, World, WorldVehicle
 
 SEDAN = PRESETS["sedan"]
-DT_S = physics_steps_per_control(DEFAULT_TIMESTEP_S, DEFAULT_CONTROL_RATE_HZ) * DEFAULT_TIMESTEP_S
 STEPS = 50  # 0.1 s of physics
-
-
-def _line(x0_m: float, speed_m_s: float, duration_s: float = 3.0) -> Trajectory:
-    t = np.arange(0.0, duration_s + 1e-9, 1 / 30)
-    return Trajectory(t, x0_m + speed_m_s * t, np.zeros_like(t), np.zeros_like(t), np.zeros_like(t), np.full_like(t, speed_m_s))
 
 
 def _skidding_sedan(forward_m_s: float, left_m_s: float, yaw_rate_rad_s: float):
