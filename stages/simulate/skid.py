@@ -11,8 +11,8 @@ friction on four tyres gives 52 (with the forces here 57; spinning in place 408 
 The lift grows with the sliding speed (0.3 mm at 0.5 m/s, 1.2 at 2, 3.9 at 4); tyre damping,
 impratio 1, pyramidal cones and noslip iterations left it as it was. A skidding vehicle's tyre
 contacts carry the normal force alone (condim 1, with priority over the ground so that the
-tyre's condim holds, and the solref, solimp and friction MuJoCo mixed for them before), and the
-friction acts on each wheel's upright at the contact point: the wheel is locked (the brakes hold
+tyre's condim holds, and the solref and solimp MuJoCo mixed for them before), and the friction
+(the coefficient MuJoCo mixed: the larger) acts on each wheel's upright at the contact point: the wheel is locked (the brakes hold
 it), so its spin has no part in the slip.
 
 Only ``after_contact: brake`` skids; a released vehicle rolling free (``roll``) keeps MuJoCo's
